@@ -103,43 +103,50 @@ class Consensus:
     valid: np.ndarray
 
 
-def combine_views(views: list[ViewHits], inlier_radius: float) -> Consensus:
+def combine_views(views: list[ViewHits], inlier_radius: float, iterations: int = 8) -> Consensus:
     """Robust consensus of the same landmarks seen in several views.
+
+    A weighted mean whose weights fall off smoothly with the distance from the consensus
+    (Welsch's M-estimator, ``exp(-(d / inlier_radius)^2)``, iterated from the best-supported
+    view's point). Hard inlier cut-offs made the result jump whenever a view's point crossed
+    the radius: several percent of ES0 between a mesh and its moved copy.
 
     Parameters
     ----------
     views : list of ViewHits
         One per view, all with the same k landmarks.
     inlier_radius : float
-        World units; a view's point farther than this from the medoid is an outlier
-        (a few percent of ES0).
+        World units; the scale of the fall-off (a few percent of ES0): a view's point twice
+        this far from the consensus counts 2 % as much as one on it.
+    iterations : int
+        Re-weighting rounds.
     """
     points = np.stack([v.point for v in views])  # (v, k, 3)
     weights = np.stack([v.weight for v in views])  # (v, k)
     valid = np.stack([v.valid for v in views])
-    # Pairwise distances between views' points of each landmark: (k, v, v).
-    p = np.transpose(points, (1, 0, 2))
+    p = np.nan_to_num(np.transpose(points, (1, 0, 2)))  # (k, v, 3)
+    w = np.where(valid.T, weights.T, 0.0)  # (k, v)
+    # Start: the view whose point has the most (smoothly weighted) support from the others.
     d = np.linalg.norm(p[:, :, None, :] - p[:, None, :, :], axis=-1)
-    pair_ok = valid.T[:, :, None] & valid.T[:, None, :]
-    w = weights.T
-    # Medoid: the view whose point has the most trusted support within the inlier radius.
-    support = np.where(pair_ok & (d < inlier_radius), w[:, None, :], 0.0).sum(axis=2)
+    support = np.einsum("kj,kij->ki", w, np.exp(-((d / inlier_radius) ** 2)))
     support = np.where(valid.T, support, -1.0)
-    medoid = np.argmax(support, axis=1)
     k = np.arange(p.shape[0])
-    center = p[k, medoid]
+    center = p[k, np.argmax(support, axis=1)]
+    for _ in range(iterations):
+        dist = np.linalg.norm(p - center[:, None, :], axis=-1)
+        a = w * np.exp(-((dist / inlier_radius) ** 2))
+        total = a.sum(axis=1)
+        center = np.where(total[:, None] > 0,
+                          np.einsum("kv,kvd->kd", a, p) / np.maximum(total, 1e-300)[:, None],
+                          center)
     dist = np.linalg.norm(p - center[:, None, :], axis=-1)
     inlier = valid.T & (dist < inlier_radius)
-    wi = np.where(inlier, w, 0.0)
-    total = wi.sum(axis=1)
-    any_view = total > 0
-    mean = np.einsum("kv,kvd->kd", wi, np.nan_to_num(p)) / np.where(any_view, total, 1.0)[:, None]
-    mean[~any_view] = np.nan
+    any_view = valid.any(axis=0) & (total > 0)
+    center[~any_view] = np.nan
     spread = np.array(
         [np.median(dist[i, inlier[i]]) if inlier[i].any() else np.inf for i in k], float
     )
-    return Consensus(mean, spread, inlier.sum(axis=1), any_view)
-
+    return Consensus(center, spread, inlier.sum(axis=1), any_view)
 
 
 def closest_to_ray(

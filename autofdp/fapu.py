@@ -100,16 +100,29 @@ def face_frame(points: Positions) -> FaceFrame:
         mouth = _mean_of(points, "2.2")
     if left_eye is None or right_eye is None or mouth is None:
         raise AutofdpError("cannot set up the face frame: eyes or mouth corners are not labelled")
-    x = left_eye - right_eye
-    eyes = 0.5 * (left_eye + right_eye)
-    up = eyes - mouth
-    if np.linalg.norm(x) == 0 or np.linalg.norm(up) == 0:
+    if np.linalg.norm(left_eye - right_eye) == 0 or np.linalg.norm(left_eye + right_eye
+                                                                   - 2 * mouth) == 0:
         raise AutofdpError("cannot set up the face frame: eye and mouth points coincide")
-    x /= np.linalg.norm(x)
-    y = up - x * (up @ x)
+    eyes = 0.5 * (left_eye + right_eye)
+    return frame_from_axes(eyes, left_eye - right_eye, eyes - mouth)
+
+
+def frame_from_axes(origin: np.ndarray, x: np.ndarray, up: np.ndarray) -> FaceFrame:
+    """The right-handed frame with x along ``x (3,)`` and y along ``up (3,)`` made orthogonal.
+
+    Parameters
+    ----------
+    origin : (3,) float
+        Midpoint of the pupils, mesh units.
+    x : (3,) float
+        Toward the face's left (need not be unit length).
+    up : (3,) float
+        Roughly up the face (e.g. mouth to eyes); only its part orthogonal to ``x`` counts.
+    """
+    x = np.asarray(x, float) / np.linalg.norm(x)
+    y = np.asarray(up, float) - x * (np.asarray(up, float) @ x)
     y /= np.linalg.norm(y)
-    z = np.cross(x, y)
-    return FaceFrame(origin=eyes, axes=np.stack([x, y, z]))
+    return FaceFrame(origin=np.asarray(origin, float), axes=np.stack([x, y, np.cross(x, y)]))
 
 
 def measure_fapu(

@@ -6,7 +6,7 @@ detector is trained on photographs; where the mesh's shape is sharper than it, t
 * eye and mouth corners: the ends of the eyelid and lip openings (boundary loops of the mesh);
 * eyelid and inner-lip midpoints: the opening's edge above/below the landmark;
 * the nose tip: the most protruding point near the landmark;
-* the chin: the lowest point near the midline that still faces forward (the frontal silhouette).
+* the chin: where the midline profile turns from the viewer (the frontal silhouette).
 
 Meshes with closed openings (lips joined by triangles, eyes triangulated over) keep the
 landmark. All work is in the face frame (x = face's left, y up, z forward) so that nothing
@@ -201,24 +201,92 @@ def refine_nose_tip(face_vertices: np.ndarray, point: np.ndarray, es0: float) ->
     return p[np.argmax(p[:, 2])]
 
 
-def refine_chin(
-    face_vertices: np.ndarray, face_normals: np.ndarray, point: np.ndarray, es0: float
-) -> np.ndarray:
-    """The lowest forward-facing vertex near the midline and ``point``: the frontal silhouette.
+#: Forward part of the surface normal where the chin point sits: the chin's lower contour as a
+#: frontal photograph shows it (the ICT makers' chin vertex has a normal z of 0.6).
+CHIN_FACING = 0.55
 
-    The detector puts 2.1 on the chin's silhouette in the image; on the mesh that is the last
-    point, going down the midline, whose normal still faces the viewer.
+
+def refine_chin(profile: np.ndarray, point: np.ndarray, es0: float) -> np.ndarray:
+    """Where the midline profile, going down over the chin, turns to face 57 degrees down.
+
+    The detector puts 2.1 on the chin's silhouette in the image; on the mesh that is where the
+    surface stops facing the viewer. Taken on the profile and interpolated between its samples
+    (not the lowest vertex above a normal threshold, which jumped from vertex to vertex: 7.9 %
+    of ES0 on a subdivided copy), it moves smoothly with the mesh and the frame.
+
+    Parameters
+    ----------
+    profile : (k, 3) float
+        The midline profile (face frame), sorted by height, as the front sees it.
+    point : (3,) float
+        The landmark's estimate (face frame).
+    es0 : float
     """
-    near = (np.linalg.norm(face_vertices - point, axis=1) < 0.3 * es0) & (
-        np.abs(face_vertices[:, 0] - point[0]) < 0.04 * es0
-    )
-    # Still facing the viewer by at least 30 degrees: the chin's lower contour as a frontal
-    # photograph shows it (the ICT makers' chin vertex has a normal z of 0.6).
-    near &= face_normals[:, 2] > 0.5
-    if not near.any():
+    window = (profile[:, 1] > point[1] - 0.4 * es0) & (profile[:, 1] < point[1] + 0.15 * es0)
+    p = profile[window]
+    if len(p) < 5:
         return point
-    p = face_vertices[near]
-    return p[np.argmin(p[:, 1])]
+    tangent = np.gradient(p[:, 1:], axis=0)
+    tangent /= np.maximum(np.linalg.norm(tangent, axis=1, keepdims=True), 1e-300)
+    facing = tangent[:, 0]  # the normal (0, -t_z, t_y) has z = t_y
+    # From the chin's front-most point down, while the profile is continuous (below the
+    # chin the front's rays pass it and land on the neck, far behind).
+    i = int(np.argmax(p[:, 2]))
+    step = np.linalg.norm(np.diff(p, axis=0), axis=1)
+    limit = 4 * np.median(step)
+    while i > 0 and facing[i - 1] >= CHIN_FACING and step[i - 1] < limit:
+        i -= 1
+    if i == 0 or step[i - 1] >= limit:
+        return p[i]
+    # interpolate to the crossing of CHIN_FACING between samples i - 1 and i
+    t = (facing[i] - CHIN_FACING) / max(facing[i] - facing[i - 1], 1e-12)
+    return p[i] + np.clip(t, 0.0, 1.0) * (p[i - 1] - p[i])
+
+
+def refine_jaw_corner(side_hits: np.ndarray, point: np.ndarray, side: float, es0: float) -> float:
+    """Depth (face-frame z) of the jaw corner 2.13/2.14 at the landmark's height.
+
+    The detector puts the jaw corners on the face's outline in the image; back-projected, a
+    point on the outline lands anywhere along the side of the jaw, which the view grazes
+    (15-25 % of ES0 apart between a mesh and its moved copy). The side of the jaw at that
+    height is nearly a wall facing sideways: take the middle of its outermost part, which
+    a small turn of the frame hardly moves.
+
+    Parameters
+    ----------
+    side_hits : (k, 3) float
+        Surface points (face frame) that rays cast inward from the side met at the landmark's
+        height, in order of depth.
+    point : (3,) float
+        The landmark's estimate (face frame).
+    side : float
+        +1 for the face's left (2.13), -1 for its right.
+    es0 : float
+
+    Returns
+    -------
+    float
+        The depth, or the landmark's own when the rays found no side of the jaw.
+    """
+    out = side * side_hits[:, 0]
+    jaw = out > 0.3 * es0
+    if jaw.sum() < 3:
+        return float(point[2])
+    # The jaw's bulge: the widest hit that is a peak inside the window (behind the jaw the
+    # neck rises toward the ear; where it reaches the window's end it is not a peak), then
+    # the outermost stretch around it.
+    inner = np.zeros(len(out), bool)
+    inner[2:-2] = (out[2:-2] >= out[1:-3]) & (out[2:-2] >= out[3:-1]) & jaw[2:-2]
+    if not inner.any():
+        return float(point[2])
+    top = int(np.argmax(np.where(inner, out, -np.inf)))
+    wall = out > out[top] - 0.03 * es0
+    lo = hi = top
+    while lo > 0 and wall[lo - 1]:
+        lo -= 1
+    while hi < len(out) - 1 and wall[hi + 1]:
+        hi += 1
+    return float(side_hits[lo : hi + 1, 2].mean())
 
 
 def refine_subnasale(

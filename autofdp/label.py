@@ -22,10 +22,10 @@ import numpy as np
 from autofdp import __version__
 from autofdp.backproject import ViewHits, backproject, closest_to_ray, combine_views
 from autofdp.errors import MeshError
-from autofdp.fapu import face_frame, measure_fapu
+from autofdp.fapu import FaceFrame, frame_from_axes, measure_fapu
 from autofdp.fdp_map import FdpEstimate, boundary_loops, landmark_rules
 from autofdp.head_points import head_points
-from autofdp.landmarks import FaceLandmarks, LandmarkDetector
+from autofdp.landmarks import FaceLandmarks, LandmarkDetector, landmark_confidence
 from autofdp.mesh_io import FaceMesh, axis_orientations
 from autofdp.refine import (
     LEFT_LID,
@@ -171,37 +171,39 @@ def _symmetry() -> tuple[np.ndarray, np.ndarray]:
     return pairs, mid
 
 
-def _landmark_frame(points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Face axes from back-projected landmarks ``(478, 3)``: x (face's left), y (up), z (out).
+#: MediaPipe's lip-contour points at and next to the mouth corners (outer 61/291, inner
+#: 78/308, and their two or three neighbours each way), symmetric left and right.
+_MOUTH_CORNERS = (61, 146, 91, 185, 40, 291, 375, 321, 409, 270, 78, 95, 191, 308, 324, 415)
 
-    x is the mean left-minus-right vector of MediaPipe's 220 mirror pairs; y the main axis of
-    the face's points in its plane of symmetry, pointing from the mouth to the eyes. Averaged
-    over hundreds of points, the frame hardly moves with the view (two eye and mouth corners
-    moved it by 3-4 degrees from one view to the next).
+
+def _landmark_frame(points: np.ndarray) -> FaceFrame:
+    """Face frame from back-projected landmarks ``(478, 3)``: x (face's left), y (up), z (out).
+
+    x is the sum of the left-minus-right vectors of MediaPipe's 220 mirror pairs; y runs from
+    the mouth corners (16 lip-contour points at and beside them) to the centre of the two
+    eyelid contours (32 points), made orthogonal to x: about the "mouth to eyes" up of
+    :func:`face_frame`, but averaged over many points, so it hardly moves with the view. (The
+    whole lip contour, whose middle sticks out, tilted y back by 6.5 degrees on MediaPipe's
+    face; the frame of the two pupils and the two mouth corners turned by 2.8 degrees between
+    a mesh and its rescaled copy, which moved the crown and the back of the skull by 15-20 %
+    of ES0.) The origin is on the plane of symmetry: the mean of the pairs' midpoints and the
+    midline landmarks.
     """
     pairs, mid = _symmetry()
     left, right = points[pairs[:, 0]], points[pairs[:, 1]]
     ok = np.isfinite(left).all(axis=1) & np.isfinite(right).all(axis=1)
     x = (left[ok] - right[ok]).sum(axis=0)
     x /= np.linalg.norm(x)
+    eyes = np.nanmean(points[list(LEFT_LID + RIGHT_LID)], axis=0)
+    mouth = np.nanmean(points[list(_MOUTH_CORNERS)], axis=0)
     plane = np.concatenate([0.5 * (left[ok] + right[ok]), points[mid]])
-    plane = plane[np.isfinite(plane).all(axis=1)]
-    plane = plane - plane.mean(axis=0)
-    plane -= np.outer(plane @ x, x)
-    _, _, vt = np.linalg.svd(plane, full_matrices=False)
-    y = vt[0] - x * (vt[0] @ x)
-    y /= np.linalg.norm(y)
-    eyes = np.nanmean(points[list(_RIGHT_EYE + _LEFT_EYE)], axis=0)
-    mouth = np.nanmean(points[list(_MOUTH)], axis=0)
-    if (eyes - mouth) @ y < 0:
-        y = -y
-    return x, y, np.cross(x, y)
+    return frame_from_axes(np.nanmean(plane, axis=0), x, eyes - mouth)
 
 
 def _frontal_camera(scene: LabelScene, points: np.ndarray, size: int) -> Camera:
     """A camera looking at the face head-on, fitted to the landmark points ``(478, 3)``."""
     ok = np.isfinite(points).all(axis=1)
-    x, y, z = _landmark_frame(points)
+    x, y, z = _landmark_frame(points).axes
     return framing_camera(points[ok], -z, y, size, size, margin=FACE_MARGIN, yfov=FACE_YFOV)
 
 
@@ -221,13 +223,28 @@ def _views_around(camera: Camera, center: np.ndarray, views: tuple) -> list[Came
     return cams
 
 
+def _facing_score(detector: LandmarkDetector, image: np.ndarray) -> float:
+    """How surely ``image`` shows a face seen from the front, 0-1.
+
+    BlazeFace alone scores a profile about as high as a frontal face (0.88 against 0.88 for
+    the ICT head turned by 90 degrees), so the landmark model's presence and the mean of its
+    per-point facing term (:func:`landmark_confidence`, near 0 on a cheek seen edge-on) decide.
+    """
+    lm = detector.detect(image)
+    if not lm:
+        return 0.0
+    return float(lm.face_score * np.mean(landmark_confidence(lm, image.shape)))
+
+
 def _choose_orientation(
     mesh: FaceMesh, detector: LandmarkDetector, options: LabelOptions
 ) -> tuple[np.ndarray, float]:
-    """The axis orientation whose whole-mesh view gives the most confident face.
+    """The axis orientation whose whole-mesh view shows the face most surely from the front.
 
-    All 24 are tried on the whole view first; the slower search of image windows for a small
-    face (a full body) runs only when no whole view shows one.
+    All 24 are tried with the face detector on the whole view first; the slower search of
+    image windows for a small face (a full body) runs only when no whole view shows one. The
+    candidates the detector accepts are then ranked by :func:`_facing_score`, on the whole view
+    or, for a small face, on a view re-framed on it.
     """
     size = 256
     used = np.unique(mesh.faces)
@@ -237,13 +254,34 @@ def _choose_orientation(
             vertices = mesh.vertices @ rotation.T
             camera = framing_camera(vertices[used], np.array([0.0, 0.0, -1.0]),
                                     np.array([0.0, 1.0, 0.0]), size, size, margin=1.05)
-            views.append((rotation, renderer.draw(vertices, camera)))
+            views.append((rotation, vertices, camera, renderer.draw(vertices, camera)))
         for small_faces in (False, True):
-            scores = [_find_face_box(detector, image, small_faces)[1] for _, image in views]
-            best = int(np.argmax(scores))
-            if scores[best] >= MIN_FACE_SCORE:
+            found = [_find_face_box(detector, view[3], small_faces) for view in views]
+            scores = np.array([score for _, score in found])
+            if scores.max() >= MIN_FACE_SCORE:
                 break
+        candidates = np.flatnonzero(scores >= MIN_FACE_SCORE)
+        facing = np.zeros(len(views))
+        for k in candidates:
+            rotation, vertices, camera, image = views[k]
+            box = found[k][0]
+            if small_faces:
+                image = renderer.draw(vertices, _zoom_on_box(camera, box))
+            facing[k] = _facing_score(detector, image)
+    best = int(np.argmax(facing)) if facing.max() > 0 else int(np.argmax(scores))
+    logger.debug("orientation scores: detector %s, facing %s", np.round(scores, 2),
+                 np.round(facing, 2))
     return views[best][0], float(scores[best])
+
+
+def _zoom_on_box(camera: Camera, box: np.ndarray) -> Camera:
+    """``camera`` narrowed (same eye) so that the face box ``(4,)`` pixels fills half the view."""
+    center = 0.5 * (box[:2] + box[2:])
+    origin, direction = camera.rays(center[None])
+    half = 0.5 * max(box[2] - box[0], box[3] - box[1])
+    yfov = 2 * np.arctan(2 * half / camera.focal)
+    pose = look_at(camera.eye, camera.eye + direction[0], camera.pose[:3, 1])
+    return Camera(pose=pose, yfov=float(yfov), width=camera.width, height=camera.height)
 
 
 def label_mesh(mesh: FaceMesh, options: LabelOptions | None = None) -> dict:
@@ -318,7 +356,19 @@ def _label(
         if turn < 0.5:
             break
     stage("frontalise", "camera turned to face the mesh head-on")
+    return _label_from_camera(scene, detector, camera, points, options, stage)
 
+
+def _label_from_camera(
+    scene: LabelScene,
+    detector: LandmarkDetector,
+    camera: Camera,
+    points: np.ndarray,
+    options: LabelOptions,
+    stage: _Stage,
+) -> dict:
+    """Label from the frontal ``camera``; ``points (478, 3)`` are its rough landmarks."""
+    mesh, caster = scene.mesh, scene.caster
     center = np.nanmedian(points, axis=0)
     es_guess = float(np.linalg.norm(
         np.nanmean(points[list(_LEFT_EYE)], axis=0) - np.nanmean(points[list(_RIGHT_EYE)], axis=0)
@@ -344,10 +394,14 @@ def _label(
 
     consensus = combine_views(view_hits, inlier_radius=0.06 * es_guess)
     lost = _silhouette_points(scene, cameras[0], landmark_sets[0], view_hits[0], es_guess)
+    _onto_frontal_rays(consensus, lost, cameras[0], landmark_sets[0])
     covered = covered_eyes(scene, cameras[0], frontal_image, landmark_sets[0])
-    estimates, missing = _map_fdps(scene, consensus, landmark_sets[0], lost, es_guess, covered)
+    placed = np.where(consensus.valid[:, None], consensus.point, lost)
+    symmetry = _landmark_frame(placed)
+    estimates, missing = _map_fdps(scene, consensus, landmark_sets[0], lost, es_guess, covered,
+                                   symmetry)
     stage("fdp", f"{len(estimates)} feature points labelled, {len(missing)} missing")
-    rig = _rig(scene, estimates, missing, consensus.views.max(initial=0), options)
+    rig = _rig(scene, estimates, missing, symmetry.axes, consensus.views.max(initial=0), options)
     to_mesh = scene.rotation.T
     rig["labelling"]["frontal_camera"] = {
         "eye": (to_mesh @ camera.eye).tolist(),
@@ -356,6 +410,32 @@ def _label(
         "yfov": camera.yfov,
     }
     return rig
+
+
+#: MediaPipe's jaw-corner outline points (2.14, 2.13): where the frontal view grazes the jaw.
+_JAW_OUTLINE = (172, 397)
+
+
+def _onto_frontal_rays(
+    consensus, fallback: np.ndarray, camera: Camera, landmarks: FaceLandmarks
+) -> None:
+    """Put the jaw-corner outline points on their rays in the frontal view (in place).
+
+    ``consensus`` (:func:`combine_views`) and ``fallback (478, 3)`` (for the points no view
+    placed) are changed.
+
+    Each view's face outline is a different line on the jaw, so the views' consensus mixes
+    them (its height moved by 5 % of ES0 between a mesh and its moved copy). The frontal
+    view's own ray fixes where the point is across the face; the refinement then finds its
+    depth on the side of the jaw (:func:`autofdp.fdp_map.refine_jaw_corner`).
+    """
+    ids = list(_JAW_OUTLINE)
+    origins, directions = camera.rays(landmarks.xy[ids])
+    for k, i in enumerate(ids):
+        target = consensus.point if consensus.valid[i] else fallback
+        if np.isfinite(target[i]).all():
+            along = (target[i] - origins[k]) @ directions[k]
+            target[i] = origins[k] + directions[k] * along
 
 
 def _silhouette_points(
@@ -378,11 +458,13 @@ def _map_fdps(
     fallback: np.ndarray,
     es_guess: float,
     covered: dict[str, str],
+    symmetry: FaceFrame,
 ) -> tuple[dict[str, FdpEstimate], dict[str, str]]:
     """Landmark consensus -> FDP estimates in the working frame, refined on the geometry.
 
     ``fallback (478, 3)`` places the landmarks no view saw (silhouette points); ``covered``
-    names the pupils to estimate from the eyelid contour (:func:`covered_eyes`).
+    names the pupils to estimate from the eyelid contour (:func:`covered_eyes`); ``symmetry`` is
+    the face's frame from the landmarks (:func:`_landmark_frame`), working coordinates.
     """
     points = consensus.point.copy()
     lost = ~consensus.valid
@@ -413,10 +495,13 @@ def _map_fdps(
     for i, p in zip(ids, surface, strict=True):
         estimates[i].point = p
 
-    frame_points = {i: e.point for i, e in estimates.items()}
-    frame = face_frame(frame_points)
-    es0 = float(frame.to_face(frame_points["3.5"][None])[0, 0]
-                - frame.to_face(frame_points["3.6"][None])[0, 0])
+    # The rules below work in the face frame with x = 0 on the plane of symmetry (midline
+    # points, the middle of the lips): the pupils' midpoint is off it by however unevenly
+    # the two pupils were placed.
+    axes = symmetry.axes
+    pupils = 0.5 * (estimates["3.5"].point + estimates["3.6"].point)
+    frame = FaceFrame(pupils + axes[0] * ((symmetry.origin - pupils) @ axes[0]), axes)
+    es0 = float((estimates["3.5"].point - estimates["3.6"].point) @ axes[0])
     refine_on_geometry(scene, estimates, frame, es0)
     face_v = frame.to_face(scene.vertices[scene.used])
     rim = np.zeros(len(scene.vertices), bool)
@@ -444,10 +529,11 @@ def _rig(
     scene: LabelScene,
     estimates: dict[str, FdpEstimate],
     missing: dict[str, str],
+    axes: np.ndarray,
     n_views: int,
     options: LabelOptions,
 ) -> dict:
-    """Assemble the rig in the user's mesh coordinates."""
+    """Assemble the rig in the user's mesh coordinates (``axes (3, 3)``: working frame)."""
     mesh, rotation = scene.mesh, scene.rotation
     ids = sorted(estimates, key=_fdp_sort_key)
     working = np.stack([estimates[i].point for i in ids])
@@ -508,7 +594,7 @@ def _rig(
             entry["note"] = e.note
         fdp_out[fdp] = entry
     positions = {i: np.asarray(v["position"]) for i, v in fdp_out.items()}
-    frame = face_frame(positions)
+    frame = FaceFrame(0.5 * (positions["3.5"] + positions["3.6"]), axes @ rotation)
     shut = any("shut" in fdp_out.get(p, {}).get("note", "") for p in ("3.5", "3.6"))
     fapu, fapu_notes = measure_fapu(positions, frame, lids_open=not shut)
     return {

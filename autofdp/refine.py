@@ -10,6 +10,8 @@ All work is in the face frame (x = the face's left, y up, z forward), lengths in
 
 from __future__ import annotations
 
+import logging
+
 import numpy as np
 
 from autofdp.fapu import FaceFrame
@@ -22,13 +24,16 @@ from autofdp.fdp_map import (
     refine_chin,
     refine_corner,
     refine_deepest_near,
+    refine_jaw_corner,
     refine_mid,
     refine_nose_tip,
     refine_subnasale,
 )
 from autofdp.landmarks import FaceLandmarks
-from autofdp.render import Camera, vertex_normals
+from autofdp.render import Camera
 from autofdp.scene import LabelScene
+
+logger = logging.getLogger(__name__)
 
 #: MediaPipe ids of the eyelid contours (from corner round the upper lid and back), per eye.
 LEFT_LID = (362, 398, 384, 385, 386, 387, 388, 466, 263, 249, 390, 373, 374, 380, 381, 382)
@@ -40,31 +45,43 @@ def covered_eyes(
 ) -> dict[str, str]:
     """Pupils to estimate from the eyelid contour, with the reason: ``{"3.5": note}``.
 
-    The landmark model draws open eyes even on shut ones (it does on the Lee Perry-Smith scan),
-    so the mesh decides. An eye is open when the ray through the middle of its lid contour
-    meets other geometry than the lids (an eyeball, or a hole), or, on a textured mesh whose
-    eyes are surfaced over (a photo face), when the texture there shows a dark iris. Otherwise
-    the lids are shut, or the mesh has no eyes at all (an untextured mask).
+    The iris model is trusted only where the picture shows an iris: a dark disc inside the
+    eyelid contour. Otherwise it answers anyway (it draws open eyes on the Lee Perry-Smith
+    scan's shut ones, and on ICT's untextured eyeballs it put a plausible iris in one eye and
+    not in the other, so the two pupils came from different rules from one run to the next).
+    Then the mesh says why: skin behind the middle of the lids (the ray meets the component
+    most landmarks lie on) means the eye is shut or surfaced over; other geometry there is an
+    eyeball without a visible iris; nothing there, an eye opening left as a hole. Only the
+    first case is a shut eye (the note says "shut", and the lids do not measure IRISD0).
     """
     labels = scene.components
     out: dict[str, str] = {}
     luminance = image.astype(float) @ np.array([0.299, 0.587, 0.114])
+    face = scene.caster.cast_pixels(camera, landmarks.xy)
+    if not face.hit.any():
+        return out
+    skin = np.bincount(labels[scene.mesh.faces[face.face[face.hit], 0]]).argmax()
     for side, lid, pupil in (("left", LEFT_LID, "3.5"), ("right", RIGHT_LID, "3.6")):
         contour = landmarks.xy[list(lid)]
-        lids = scene.caster.cast_pixels(camera, contour)
+        dark = dark_iris_fraction(luminance, contour)
+        logger.debug("%s eye: dark iris fraction %.3f", side, dark)
+        if dark >= DARK_IRIS_FRACTION:
+            continue
         middle = scene.caster.cast_pixels(camera, contour.mean(axis=0)[None])
-        if not lids.hit.any():
-            continue
-        lid_part = np.bincount(labels[scene.mesh.faces[lids.face[lids.hit], 0]]).argmax()
-        if not middle.hit[0] or labels[scene.mesh.faces[middle.face[0], 0]] != lid_part:
-            continue  # an eyeball (or a hole) between the lids: the iris model can see it
-        if scene.mesh.texture is not None and dark_iris_fraction(luminance, contour) >= 0.08:
-            continue
-        out[pupil] = (
-            f"{side} eye shut or surfaced over (no eyeball or iris between the lids): pupil "
-            "estimated as the centre of the eyelid contour"
-        )
+        if not middle.hit[0]:
+            out[pupil] = (f"{side} eye opening is a hole (no eyeball): pupil estimated as the "
+                          "centre of the eyelid contour")
+        elif labels[scene.mesh.faces[middle.face[0], 0]] != skin:
+            out[pupil] = (f"{side} iris not visible (an eyeball without an iris in the picture): "
+                          "pupil estimated as the centre of the eyelid contour")
+        else:
+            out[pupil] = (f"{side} eye shut or surfaced over (no eyeball or iris between the "
+                          "lids): pupil estimated as the centre of the eyelid contour")
     return out
+
+
+#: Share of dark pixels inside an eye contour that shows an iris (:func:`dark_iris_fraction`).
+DARK_IRIS_FRACTION = 0.08
 
 
 def dark_iris_fraction(luminance: np.ndarray, contour: np.ndarray) -> float:
@@ -124,7 +141,6 @@ def refine_on_geometry(
     face_fdp = {i: frame.to_face(e.point[None])[0] for i, e in estimates.items()}
     loops = boundary_loops(scene.mesh.faces)
     openings = find_openings(face_v, loops, face_fdp, es0)
-    normals = vertex_normals(scene.vertices, scene.mesh.faces) @ frame.axes.T
     rules = {r.fdp: r.refine for r in landmark_rules()}
 
     def put(fdp: str, p: np.ndarray, how: str) -> None:
@@ -152,8 +168,35 @@ def refine_on_geometry(
         elif refine == "subnasale" and {"9.3", "8.1"} <= set(face_fdp):
             profile = _midline_profile(scene, frame, face_fdp["8.1"][1], face_fdp["9.3"][1], es0)
             put(fdp, refine_subnasale(profile, p, face_fdp["9.3"], face_fdp["8.1"]), "subnasale")
+        elif refine == "jaw_corner":
+            side = 1.0 if fdp == "2.13" else -1.0
+            # Around the landmark's depth, not the whole side of the head: behind the jaw,
+            # below the ear, the neck bulges out as far as the jaw does.
+            depths = p[2] + np.linspace(-0.6, 0.6, 49) * es0
+            local = np.stack([np.full_like(depths, 4.0 * side * es0), np.full_like(depths, p[1]),
+                              depths], axis=1)
+            hits = _cast_face(scene, frame, local, np.array([-side, 0.0, 0.0]))
+            z = refine_jaw_corner(hits, p, side, es0)
+            point = _cast_face(scene, frame, np.array([[4.0 * side * es0, p[1], z]]),
+                               np.array([-side, 0.0, 0.0]))
+            if len(point):
+                put(fdp, point[0], "jaw_side")
         elif refine == "chin":
-            put(fdp, refine_chin(face_v[scene.used], normals[scene.used], p, es0), "chin")
+            profile = _midline_profile(scene, frame, p[1] - 0.5 * es0, p[1] + 0.2 * es0, es0)
+            put(fdp, refine_chin(profile, p, es0), "chin")
+
+
+def _cast_face(
+    scene: LabelScene, frame: FaceFrame, origins: np.ndarray, direction: np.ndarray
+) -> np.ndarray:
+    """First surface points ``(k, 3)`` of rays from ``origins (n, 3)`` along ``direction (3,)``.
+
+    All in the face frame; rays that meet nothing are left out.
+    """
+    world = frame.origin + origins @ frame.axes
+    directions = np.ascontiguousarray(np.broadcast_to(direction @ frame.axes, world.shape))
+    hits = scene.caster.cast(world, directions)
+    return frame.to_face(hits.point[hits.hit])
 
 
 def _midline_profile(
@@ -185,16 +228,23 @@ def _lip_contact(
     if contact is None:
         return False
     upper, lower = contact
-    mid = np.abs(upper[:, 0]) < 0.05 * es0  # the face frame's x = 0 is the midline
+    def front_most_at(x: float) -> int:
+        # The slit is a band of touching pairs going back into the mouth; the lip line the
+        # front sees (and annotators mark: iBUG 62/66 on ICT) is its front edge.
+        # Its front edge at the column of pairs nearest x.
+        dx = np.abs(upper[:, 0] - x)
+        near = np.flatnonzero(dx < dx.min() + 0.01 * es0)
+        return int(near[np.argmax(upper[near, 2] + lower[near, 2])])
+
     chosen = {}
-    if mid.any():
-        k = np.flatnonzero(mid)[np.argmin(np.abs(upper[mid, 0]))]
+    if (np.abs(upper[:, 0]) < 0.05 * es0).any():  # the frame's x = 0 is the midline
+        k = front_most_at(0.0)
         chosen["2.2"], chosen["2.3"] = upper[k], lower[k]
     # The inner-lip midpoints between the middle and the corners, on their own lip: the
     # landmark's ray lands in the slit, as near one lip as the other.
     for fdp, lip in (("2.6", upper), ("2.7", upper), ("2.8", lower), ("2.9", lower)):
         if fdp in face_fdp:
-            chosen[fdp] = lip[np.argmin(np.abs(upper[:, 0] - face_fdp[fdp][0]))]
+            chosen[fdp] = lip[front_most_at(face_fdp[fdp][0])]
     # The inner corners: the slit's point nearest each corner landmark. (Its extreme along x
     # would be sharper, but where the slit closes it moves with the slightest turn of the
     # frame; measured 7-8 % of ES0 between a mesh and its rotated copy.)

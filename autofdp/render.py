@@ -64,6 +64,24 @@ def _pyrender() -> Any:
     return pyrender
 
 
+@cache
+def _scene_class() -> Any:
+    """pyrender's Scene, with the lights handed to the shader in the order they were added.
+
+    pyrender keeps light nodes in sets hashed by object id, so the shader summed them in an
+    order that changed from one process to the next: the same view rendered with last-bit
+    differences, and labelling the same mesh twice gave different FDPs.
+    """
+    pyrender = _pyrender()
+
+    class OrderedLightScene(pyrender.Scene):
+        @property
+        def light_nodes(self) -> list:  # type: ignore[override]
+            return sorted(super().light_nodes, key=lambda node: node.name or "")
+
+    return OrderedLightScene
+
+
 @dataclass(frozen=True)
 class Camera:
     """A pinhole camera.
@@ -310,14 +328,19 @@ def _add_lights(
     pyrender = _pyrender()
     nodes = []
     right, up = camera.pose[:3, 0], camera.pose[:3, 1]
-    lights = ((up * 0.5, 3.0), (right * 0.8, 1.2), (-right * 0.8, 1.0))
+    # Raking light (the key ~63 degrees above the view, the fills ~73 degrees to the sides)
+    # shows the relief of an untextured face; it is about what the ICT head was tuned under
+    # when the lights still depended on the mesh's units.
+    lights = ((up * 2.0, 3.0), (right * 3.2, 1.2), (-right * 3.2, 1.0))
     if lighting == "key":
         lights = lights[:1]
+    # Directions only (the lights are directional): from the camera's side toward where it
+    # looks, so nothing depends on the mesh's units or where it sits.
     for direction, intensity in lights:
-        eye = camera.eye + direction * np.linalg.norm(camera.eye)
-        target = camera.eye + camera.forward * 10.0
+        eye = camera.eye + direction
+        target = camera.eye + camera.forward
         light = pyrender.DirectionalLight(color=np.ones(3), intensity=intensity * strength)
-        nodes.append(scene.add(light, pose=look_at(eye, target, up)))
+        nodes.append(scene.add(light, pose=look_at(eye, target, up), name=f"light{len(nodes):02d}"))
     return nodes
 
 
@@ -685,7 +708,8 @@ class Renderer:
         self._render_faces = np.asarray(mesh.render_mesh.faces, np.int64)
         self._to_file = np.asarray(mesh.render_to_file, np.int64)
         self._normals = _NormalOperator(self._render_faces, len(self._to_file))
-        positions = np.asarray(mesh.vertices, np.float32)[self._to_file]
+        self._offset, self._radius = _bounding_sphere(np.asarray(mesh.vertices, float))
+        positions = self._local(mesh.vertices)
         uv = None if mesh.uv is None or mesh.texture is None else np.asarray(mesh.uv, np.float32)
         colors = None
         if vertex_colors is not None:
@@ -714,14 +738,23 @@ class Renderer:
             mode=pyrender.constants.GLTF.TRIANGLES,
         )
         self._primitive = primitive
-        self.scene = pyrender.Scene(
+        self.scene = _scene_class()(
             bg_color=[1.0, 1.0, 1.0, 1.0], ambient_light=[_AMBIENT[lighting]] * 3
         )
         self.scene.add(pyrender.Mesh([primitive]))
         self._camera_node = None
+        self._camera_offset: np.ndarray | None = None
         self._light_nodes: list[Any] = []
         self._renderer = _gl_classes()(self.width, self.height, self.samples, self.fxaa)
         self.timing: dict[str, float] = {"upload": 0.0, "draw": 0.0}
+
+    def _local(self, vertices: np.ndarray) -> np.ndarray:
+        """File-order vertices ``(n, 3)`` to the GPU's render order, float32, about the offset.
+
+        The GPU works in float32: positions are sent relative to the mesh's own centre, so a
+        mesh placed far from the origin renders as precisely as one at it.
+        """
+        return (np.asarray(vertices, float) - self._offset).astype(np.float32)[self._to_file]
 
     def _set_camera(self, camera: Camera) -> None:
         pyrender = _pyrender()
@@ -729,16 +762,25 @@ class Renderer:
             self.scene.remove_node(self._camera_node)
             for node in self._light_nodes:
                 self.scene.remove_node(node)
+        pose = camera.pose.copy()
+        pose[:3, 3] -= self._offset
+        local = Camera(pose=pose, yfov=camera.yfov, width=camera.width, height=camera.height)
         aspect = camera.width / camera.height
-        cam = pyrender.PerspectiveCamera(yfov=camera.yfov, aspectRatio=aspect, znear=_znear(camera))
-        self._camera_node = self.scene.add(cam, pose=camera.pose)
-        self._light_nodes = _add_lights(self.scene, camera, lighting=self.lighting)
+        znear = _znear(np.linalg.norm(pose[:3, 3]), self._radius)
+        cam = pyrender.PerspectiveCamera(yfov=camera.yfov, aspectRatio=aspect, znear=znear)
+        self._camera_node = self.scene.add(cam, pose=pose)
+        self._light_nodes = _add_lights(self.scene, local, lighting=self.lighting)
         self._camera = camera
+        self._camera_offset = self._offset
 
     def _upload(self, vertices: np.ndarray) -> None:
         from OpenGL import GL
 
-        positions = np.asarray(vertices, np.float32)[self._to_file]
+        vertices = np.asarray(vertices, float)
+        centre, radius = _bounding_sphere(vertices)
+        if np.linalg.norm(centre - self._offset) > 0.25 * self._radius:
+            self._offset, self._radius = centre, radius  # e.g. the labeller's turned copy
+        positions = self._local(vertices)
         normals = self._normals(positions)
         self._primitive.positions = positions  # keeps bounds and CPU copy consistent
         if not self._primitive._in_context():
@@ -763,12 +805,13 @@ class Renderer:
             raise ValueError(
                 f"camera is {camera.width}x{camera.height}, renderer is {self.width}x{self.height}"
             )
-        if self._camera_node is None or camera is not getattr(self, "_camera", None):
-            self._set_camera(camera)
         t0 = time.perf_counter()
         if vertices is not None:
             self._upload(vertices)
         t1 = time.perf_counter()
+        if (self._camera_node is None or camera is not getattr(self, "_camera", None)
+                or self._camera_offset is not self._offset):
+            self._set_camera(camera)
         color, _ = self._renderer.render(self.scene)
         t2 = time.perf_counter()
         self.timing = {"upload": t1 - t0, "draw": t2 - t1}
@@ -785,9 +828,23 @@ class Renderer:
         self.close()
 
 
-def _znear(camera: Camera) -> float:
-    # A near plane far from the eye keeps depth precision on meshes of any scale.
-    return max(1e-6, 0.01 * float(np.linalg.norm(camera.eye)))
+def _znear(distance: float, radius: float) -> float:
+    """Near plane for an eye ``distance`` from the centre of a mesh of bounding ``radius``.
+
+    As far from the eye as the mesh allows keeps depth precision on meshes of any scale and
+    placement (it was 1 % of the eye's distance from the origin, which made a moved copy of
+    a mesh render differently).
+    """
+    return max(distance - radius, 0.01 * distance, 1e-3 * radius, 1e-30)
+
+
+def _bounding_sphere(vertices: np.ndarray) -> tuple[np.ndarray, float]:
+    """Centre ``(3,)`` and radius of the bounding box's sphere of ``vertices (n, 3)``."""
+    finite = vertices[np.isfinite(vertices).all(axis=1)]
+    if not len(finite):
+        return np.zeros(3), 1.0
+    lo, hi = finite.min(axis=0), finite.max(axis=0)
+    return 0.5 * (lo + hi), max(0.5 * float(np.linalg.norm(hi - lo)), 1e-30)
 
 
 @dataclass
