@@ -20,6 +20,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from autofdp.raycast import SurfaceCaster
 from autofdp.resources import read_table
 
 logger = logging.getLogger(__name__)
@@ -41,6 +42,9 @@ class FdpEstimate:
         Anything a reviewer should know ("eyes closed: ...").
     interior : bool
         The point is inside the head (7.1), not on the surface.
+    vertex : int, optional
+        The vertex the point must own, when the nearest one may be on the wrong side of a
+        slit (a lower-lip point where the lips touch).
     """
 
     point: np.ndarray
@@ -48,6 +52,7 @@ class FdpEstimate:
     method: str
     note: str = ""
     interior: bool = False
+    vertex: int | None = None
 
 
 @dataclass(frozen=True)
@@ -334,14 +339,15 @@ def lip_contact(
     """Where the upper and lower lips touch, on a mesh whose lips are separate surfaces.
 
     Each mesh vertex near the mouth goes to the lip whose seed (a vertex on the outer upper or
-    lower lip) is nearer along the surface. Contact points are upper-lip vertices with a
-    lower-lip vertex almost at the same place in space but not joined to it by an edge: the
-    two sides of the lip slit. Meshes whose lips are joined by triangles have no such pairs.
+    lower lip) is nearer along the surface. Contact points are upper-lip vertices within
+    0.04 ES0 of the lower lip's surface: the two sides of the lip slit. Meshes whose lips are
+    joined by triangles at the front have no slit.
 
     Returns
     -------
-    (upper, lower) : ((k, 3) float, (k, 3) float) or None
-        Facing contact points in the face frame, front ones only; None when the lips are joined.
+    (upper, lower, lower_vertex) : ((k,) int, (k, 3) float, (k,) int) or None
+        Upper-lip contact vertices, the facing points on the lower lip's surface (face frame)
+        and the lower-lip vertex nearest each; front ones only. None when the lips are joined.
     """
     import scipy.sparse
     from scipy.sparse.csgraph import dijkstra
@@ -358,24 +364,44 @@ def lip_contact(
         return None
     # Joined lips: some edge runs from one lip to the other at the front of the mouth (deep
     # inside a modelled mouth socket the two regions also meet, which does not count).
-    # The lips always meet at the corners, so only the middle of the mouth counts.
+    # The lips always meet at the corners, so only the middle of the mouth counts. Measured
+    # below the outer lower lip: joined lips (MediaPipe's face, the photo fixture) meet
+    # within 0.04 ES0 of its depth; in ICT's mouth socket, half-decimated, the regions meet
+    # 0.22-0.29 ES0 behind it.
     crossing = upper[edges[:, 0]] & lower[edges[:, 1]]
     ends = face_vertices[edges[crossing, 0]]
-    front_z = min(face_vertices[upper_seed, 2], face_vertices[lower_seed, 2]) - 0.25 * es0
+    front_z = min(face_vertices[upper_seed, 2], face_vertices[lower_seed, 2]) - 0.12 * es0
     middle = np.abs(ends[:, 0] - face_vertices[upper_seed, 0]) < 0.25 * es0
     if ((ends[:, 2] > front_z) & middle).any():
         return None
+    # The gap from each upper-lip vertex to the lower lip's surface (not to its nearest
+    # vertex, which on a coarser copy of the mesh lies farther off for the same contact).
     up_idx, low_idx = np.flatnonzero(upper), np.flatnonzero(lower)
-    tree = cKDTree(face_vertices[low_idx])
-    gap, nearest = tree.query(face_vertices[up_idx])
+    low_faces = faces[lower[faces].all(axis=1)]
+    if len(low_faces) == 0:
+        return None
+    surface, _, _ = SurfaceCaster(face_vertices, low_faces).closest(face_vertices[up_idx])
+    gap = np.linalg.norm(surface - face_vertices[up_idx], axis=1)
     touching = gap < 0.04 * es0
+    # ... and far from it along the surface: across a slit the way round is by the corner;
+    # beyond the corners, where the two regions simply meet on the skin, it is the gap.
+    around = dijkstra(graph, directed=False, indices=low_idx, min_only=True, limit=0.3 * es0)
+    touching &= around[up_idx] > 1.5 * gap + 0.01 * es0
     if touching.sum() < 3:
         return None
-    u = face_vertices[up_idx[touching]]
-    low = face_vertices[low_idx[nearest[touching]]]
-    # Keep the front of the slit: the lips' contact seen from the front, not the mouth's inside.
-    front = u[:, 2] > u[:, 2].max() - 0.15 * es0
-    return u[front], low[front]
+    u_idx = up_idx[touching]
+    low = surface[touching]
+    _, nearest = cKDTree(face_vertices[low_idx]).query(low)
+    # Keep the front of the slit: the lips' contact seen from the front, not the mouth's
+    # inside. Column by column (0.02 ES0 wide): toward the corners the slit runs back by
+    # 0.15 ES0, so a cut behind the middle's front edge cut the corners off at a varying place.
+    z = face_vertices[u_idx, 2]
+    column = np.floor(face_vertices[u_idx, 0] / (0.02 * es0)).astype(np.int64)
+    column -= column.min()
+    front_z = np.full(column.max() + 1, -np.inf)
+    np.maximum.at(front_z, column, z)
+    front = z > front_z[column] - 0.1 * es0
+    return u_idx[front], low[front], low_idx[nearest[front]]
 
 
 def refine_deepest_near(

@@ -17,45 +17,59 @@ from autofdp.fdp_map import FdpEstimate
 GEOMETRY_CONFIDENCE = 0.35
 
 
+#: Spacing of the grid of rays cast at the side of the head to find an ear, in ES0.
+EAR_GRID = 0.02
+
+#: Cast ``(origins (n, 3), direction (3,)) -> (points (n, 3), nan where missed; on_rim (n,))``,
+#: all in the face frame; ``on_rim`` marks hits on a triangle at an open border of the mesh.
+Cast = Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]
+
+
 def _ear_points(
-    v: np.ndarray, rim: np.ndarray, side: float, fdp: dict[str, np.ndarray], es0: float
+    cast: Cast, side: float, fdp: dict[str, np.ndarray], es0: float
 ) -> dict[str, np.ndarray] | str:
     """Ear points on one side (``side`` = +1 for the face's left) or the reason there are none.
 
     The ear is the part of the head that sticks out sideways between the brow and the nose
-    base, behind the eyes: take the vertices there whose |x| is within 0.12 ES0 of the widest.
+    base, behind the eyes. Rays on a regular grid (:data:`EAR_GRID`) come in from that side;
+    the ear is where they stop within 0.12 ES0 of the outermost hit. A grid, not the mesh's
+    vertices, so that neither the mesh's density (a decimated copy) nor which vertex is
+    extreme (a flat stretch, under the slightest turn) moves the points; extremes are the
+    mean of the hits within one grid step of them.
     """
     eye_y = fdp["3.5"][1] if "3.5" in fdp else 0.0
     nose_y = fdp["9.15"][1] if "9.15" in fdp else eye_y - 0.75 * es0
     eye_z = fdp["3.7"][2] if "3.7" in fdp else 0.0
-    band = (
-        (v[:, 1] < eye_y + 0.5 * es0)
-        & (v[:, 1] > nose_y - 0.6 * es0)
-        & (v[:, 2] < eye_z - 0.6 * es0)
-        & (side * v[:, 0] > 0.9 * es0)
-    )
-    if band.sum() < 10:
+    ys = np.arange(nose_y - 0.6 * es0, eye_y + 0.5 * es0, EAR_GRID * es0)
+    zs = np.arange(eye_z - 2.6 * es0, eye_z - 0.6 * es0, EAR_GRID * es0)
+    yy, zz = np.meshgrid(ys, zs, indexing="ij")
+    origins = np.stack([np.full(yy.size, 4.0 * side * es0), yy.ravel(), zz.ravel()], axis=1)
+    hits, on_rim = cast(origins, np.array([-side, 0.0, 0.0]))
+    found = np.isfinite(hits).all(axis=1) & (side * np.nan_to_num(hits[:, 0]) > 0.9 * es0)
+    if found.sum() < 10:
         return "mesh has no ears (no surface beside and behind the eyes)"
-    x = side * v[band, 0]
-    outer = band.copy()
-    outer[band] = x > x.max() - 0.12 * es0
-    p = v[outer]
+    x = side * hits[found, 0]
+    outer = np.flatnonzero(found)[x > x.max() - 0.12 * es0]
+    p = hits[outer]
     # A face mask's open border can reach beside and behind the eyes too; an ear is surface.
-    if rim[outer].mean() > 0.3:
+    if on_rim[outer].mean() > 0.3:
         return "mesh has no ears (its surface ends at an open border beside the face)"
     if p[:, 1].max() - p[:, 1].min() < 0.3 * es0:
         return "mesh has no ears (the side of the head is flat)"
-    top, bottom = p[np.argmax(p[:, 1])], p[np.argmin(p[:, 1])]
-    back = p[np.argmin(p[:, 2])]
+    step = 1.5 * EAR_GRID * es0
+
+    def extreme(points: np.ndarray, axis: int, sign: float) -> np.ndarray:
+        value = sign * points[:, axis]
+        return points[value > value.max() - step].mean(axis=0)
+
+    top, bottom, back = extreme(p, 1, 1.0), extreme(p, 1, -1.0), extreme(p, 2, -1.0)
     # Contact points: where the ear's front edge meets the head, at the top and the bottom of
-    # its height: the most forward vertex of the ear in its upper and its lower third. (The
+    # its height: the most forward part of the ear in its upper and its lower third. (The
     # least lateral vertex at those heights jumped onto the cheek between a mesh and its
     # rotated copy.)
     height = top[1] - bottom[1]
-    upper_part = p[p[:, 1] > top[1] - height / 3]
-    lower_part = p[p[:, 1] < bottom[1] + height / 3]
-    upper = upper_part[np.argmax(upper_part[:, 2])]
-    lower = lower_part[np.argmax(lower_part[:, 2])]
+    upper = extreme(p[p[:, 1] > top[1] - height / 3], 2, 1.0)
+    lower = extreme(p[p[:, 1] < bottom[1] + height / 3], 2, 1.0)
     if side > 0:
         return {"10.1": top, "10.3": back, "10.5": bottom, "10.7": lower, "10.9": upper}
     return {"10.2": top, "10.4": back, "10.6": bottom, "10.8": lower, "10.10": upper}
@@ -66,7 +80,7 @@ def head_points(
     rim: np.ndarray,
     fdp: dict[str, np.ndarray],
     es0: float,
-    cast: Callable[[np.ndarray, np.ndarray], np.ndarray | None],
+    cast: Cast,
 ) -> tuple[dict[str, FdpEstimate], dict[str, str]]:
     """Ears, skull and head pivot from the geometry.
 
@@ -80,8 +94,8 @@ def head_points(
         Points already labelled, face frame.
     es0 : float
         Eye separation.
-    cast : callable(origin (3,), direction (3,)) -> (3,) or None
-        First surface point along a ray, all in the face frame.
+    cast : callable
+        Ray caster in the face frame (:data:`Cast`).
 
     Returns
     -------
@@ -92,7 +106,7 @@ def head_points(
     found: dict[str, FdpEstimate] = {}
     missing: dict[str, str] = {}
     for side in (1.0, -1.0):
-        ears = _ear_points(v, rim, side, fdp, es0)
+        ears = _ear_points(cast, side, fdp, es0)
         ids = ["10.1", "10.3", "10.5", "10.7", "10.9"] if side > 0 else [
             "10.2", "10.4", "10.6", "10.8", "10.10"]
         if isinstance(ears, str):
@@ -111,10 +125,10 @@ def head_points(
         # slide about with the slightest turn of the frame: take the surface where a ray meets
         # them instead, straight down the middle of the head and straight forward at eye level.
         middle_z = 0.5 * (v[midline, 2].max() + v[midline, 2].min())
-        top = cast(np.array([0.0, v[:, 1].max() + es0, middle_z]), np.array([0.0, -1.0, 0.0]))
-        back = cast(np.array([0.0, 0.0, v[:, 2].min() - es0]), np.array([0.0, 0.0, 1.0]))
-        for fdp, point in (("11.4", top), ("11.6", back)):
-            if point is not None:
+        top, _ = cast(np.array([[0.0, v[:, 1].max() + es0, middle_z]]), np.array([0.0, -1.0, 0.0]))
+        back, _ = cast(np.array([[0.0, 0.0, v[:, 2].min() - es0]]), np.array([0.0, 0.0, 1.0]))
+        for fdp, point in (("11.4", top[0]), ("11.6", back[0])):
+            if np.isfinite(point).all():
                 found[fdp] = FdpEstimate(point, GEOMETRY_CONFIDENCE, "geometry")
     else:
         missing["11.4"] = missing["11.6"] = "mesh has no back of the head (a face mask)"

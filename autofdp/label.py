@@ -507,10 +507,15 @@ def _map_fdps(
     rim = np.zeros(len(scene.vertices), bool)
     for loop in boundary_loops(scene.mesh.faces):
         rim[loop] = True
-    def cast(origin: np.ndarray, direction: np.ndarray) -> np.ndarray | None:
-        hit = scene.caster.cast((frame.origin + origin @ frame.axes)[None],
-                                (direction @ frame.axes)[None])
-        return frame.to_face(hit.point)[0] if hit.hit[0] else None
+    rim_face = rim[scene.mesh.faces].any(axis=1)
+
+    def cast(origins: np.ndarray, direction: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        world = frame.origin + origins @ frame.axes
+        directions = np.ascontiguousarray(np.broadcast_to(direction @ frame.axes, world.shape))
+        hits = scene.caster.cast(world, directions)
+        points = np.full(origins.shape, np.nan)
+        points[hits.hit] = frame.to_face(hits.point[hits.hit])
+        return points, hits.hit & rim_face[np.maximum(hits.face, 0)]
 
     head, missing = head_points(face_v, rim[scene.used], {i: frame.to_face(e.point[None])[0]
                                                           for i, e in estimates.items()}, es0,
@@ -548,6 +553,9 @@ def _rig(
     distance, nearest = tree.query(working)
     exact = distance < 1e-7 * np.ptp(scene.vertices[scene.used], axis=0).max()
     vertex[exact] = scene.used[nearest[exact]]
+    for k, fdp in enumerate(ids):
+        if estimates[fdp].vertex is not None:
+            vertex[k] = estimates[fdp].vertex
     # The skin is the connected part most points landed on; a point that snapped to an
     # eyelash strip or an eye-occlusion ring hovering over the skin (ICT, MakeHuman) moves to
     # the nearest skin vertex instead, so its FAPs move the face. Pupils may be on an eyeball.

@@ -227,35 +227,40 @@ def _lip_contact(
     contact = lip_contact(face_v, scene.mesh.faces, seeds[0], seeds[1], es0)
     if contact is None:
         return False
-    upper, lower = contact
+    upper_ids, lower, lower_ids = contact
+    upper = face_v[upper_ids]
+
     def front_most_at(x: float) -> int:
         # The slit is a band of touching pairs going back into the mouth; the lip line the
-        # front sees (and annotators mark: iBUG 62/66 on ICT) is its front edge.
-        # Its front edge at the column of pairs nearest x.
+        # front sees (and annotators mark: iBUG 62/66 on ICT) is its front edge at the column
+        # of pairs nearest x.
         dx = np.abs(upper[:, 0] - x)
         near = np.flatnonzero(dx < dx.min() + 0.01 * es0)
         return int(near[np.argmax(upper[near, 2] + lower[near, 2])])
 
-    chosen = {}
+    chosen: dict[str, tuple[np.ndarray, int | None]] = {}
     if (np.abs(upper[:, 0]) < 0.05 * es0).any():  # the frame's x = 0 is the midline
         k = front_most_at(0.0)
-        chosen["2.2"], chosen["2.3"] = upper[k], lower[k]
+        chosen["2.2"], chosen["2.3"] = (upper[k], None), (lower[k], int(lower_ids[k]))
     # The inner-lip midpoints between the middle and the corners, on their own lip: the
     # landmark's ray lands in the slit, as near one lip as the other.
-    for fdp, lip in (("2.6", upper), ("2.7", upper), ("2.8", lower), ("2.9", lower)):
+    for fdp in ("2.6", "2.7", "2.8", "2.9"):
         if fdp in face_fdp:
-            chosen[fdp] = lip[front_most_at(face_fdp[fdp][0])]
-    # The inner corners: the slit's point nearest each corner landmark. (Its extreme along x
-    # would be sharper, but where the slit closes it moves with the slightest turn of the
-    # frame; measured 7-8 % of ES0 between a mesh and its rotated copy.)
-    for fdp in ("2.4", "2.5"):
+            k = front_most_at(face_fdp[fdp][0])
+            chosen[fdp] = (upper[k], None) if fdp in ("2.6", "2.7") else (lower[k],
+                                                                          int(lower_ids[k]))
+    # The inner corners: where the slit ends, the middle of its pairs within 0.02 ES0 of
+    # its outermost one on that side.
+    middle = 0.5 * (upper + lower)
+    for fdp, side in (("2.4", 1.0), ("2.5", -1.0)):
         if fdp in face_fdp:
-            k = int(np.argmin(np.linalg.norm(0.5 * (upper + lower) - face_fdp[fdp], axis=1)))
-            chosen[fdp] = 0.5 * (upper[k] + lower[k])
-    for fdp, p in chosen.items():
+            out = side * middle[:, 0]
+            chosen[fdp] = (middle[out > out.max() - 0.02 * es0].mean(axis=0), None)
+    for fdp, (p, vertex) in chosen.items():
         if fdp in estimates:
             estimates[fdp].point = frame.origin + p @ frame.axes
             estimates[fdp].method = "landmark+lip_contact"
+            estimates[fdp].vertex = vertex
     return True
 
 
