@@ -19,6 +19,7 @@ import logging
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from autofdp.raycast import SurfaceCaster
 from autofdp.resources import read_table
@@ -329,6 +330,77 @@ def refine_subnasale(
     return p[steep[0]] if len(steep) else p[np.argmin(p[:, 2])]
 
 
+#: The front edge of the lip slit: where the lips come within this gap (ES0; 1.3 mm on a
+#: 63 mm eye separation). It puts 2.2/2.3 within 0.8/0.2 % of ES0 of ICT's iBUG 62/66; with
+#: 0.04 (the gap that finds the slit at all) the edge sat 3 % in front of them.
+SLIT_FRONT_GAP = 0.02
+
+
+@dataclass
+class LipSlit:
+    """Where separate lips touch (face frame), from :func:`lip_contact`.
+
+    Attributes
+    ----------
+    upper : (k,) int
+        Upper-lip vertices on the front of the slit.
+    lower_point : (k, 3) float
+        The facing point of each on the lower lip's surface.
+    lower : (k,) int
+        The lower-lip vertex nearest each of those.
+    face_vertices : (n, 3) float
+        The mesh's vertices in the face frame.
+    upper_faces : (m, 3) int
+        The upper lip's triangles.
+    lower_caster : SurfaceCaster
+        Closest points on the lower lip's triangles.
+    lower_vertices : (l,) int
+        The lower lip's vertices.
+    touch : float
+        Gap (mesh units) within which the lips count as touching at the slit's front edge.
+    """
+
+    upper: np.ndarray
+    lower_point: np.ndarray
+    lower: np.ndarray
+    face_vertices: np.ndarray
+    upper_faces: np.ndarray
+    lower_caster: SurfaceCaster
+    lower_vertices: np.ndarray
+    touch: float
+
+    def front_at(self, x: float) -> tuple[np.ndarray, np.ndarray, int] | None:
+        """The slit's front edge in the plane ``x``: (upper point, lower point, lower vertex).
+
+        The plane cuts the upper lip's surface; the cut is sampled finely, and the front edge
+        is its front-most sample within touching distance of the lower lip's surface. Samples
+        of the surface, not its vertices, so a coarser copy of the mesh finds the same edge
+        (its front-most touching vertex lay 4-5 % of ES0 farther back). None when the plane
+        misses the slit.
+        """
+        v = self.face_vertices[self.upper_faces]  # (f, 3, 3)
+        d = v[:, :, 0] - x
+        a, b = v, np.roll(v, -1, axis=1)  # the triangles' edges (0-1, 1-2, 2-0)
+        da, db = d, np.roll(d, -1, axis=1)
+        crosses = da * db < 0  # (f, 3)
+        two = crosses.sum(axis=1) == 2
+        if not two.any():
+            return None
+        t = np.where(crosses, da / np.where(crosses, da - db, 1.0), 0.0)
+        point = a + t[..., None] * (b - a)  # (f, 3, 3): the crossing on each edge
+        order = np.argsort(~crosses[two], axis=1, kind="stable")[:, :2]
+        ends = np.take_along_axis(point[two], order[..., None], axis=1)  # (s, 2, 3)
+        u = np.linspace(0.0, 1.0, 9)[None, :, None]
+        samples = (ends[:, :1] + u * (ends[:, 1:] - ends[:, :1])).reshape(-1, 3)
+        lower, _, _ = self.lower_caster.closest(samples)
+        touching = np.linalg.norm(lower - samples, axis=1) < self.touch
+        if not touching.any():
+            return None
+        k = np.flatnonzero(touching)[np.argmax(samples[touching, 2])]
+        _, j = cKDTree(self.face_vertices[self.lower_vertices]).query(lower[k])
+        return samples[k], lower[k], int(self.lower_vertices[j])
+
+
 def lip_contact(
     face_vertices: np.ndarray,
     faces: np.ndarray,
@@ -345,9 +417,8 @@ def lip_contact(
 
     Returns
     -------
-    (upper, lower, lower_vertex) : ((k,) int, (k, 3) float, (k,) int) or None
-        Upper-lip contact vertices, the facing points on the lower lip's surface (face frame)
-        and the lower-lip vertex nearest each; front ones only. None when the lips are joined.
+    LipSlit or None
+        None when the lips are joined.
     """
     import scipy.sparse
     from scipy.sparse.csgraph import dijkstra
@@ -380,7 +451,8 @@ def lip_contact(
     low_faces = faces[lower[faces].all(axis=1)]
     if len(low_faces) == 0:
         return None
-    surface, _, _ = SurfaceCaster(face_vertices, low_faces).closest(face_vertices[up_idx])
+    lower_caster = SurfaceCaster(face_vertices, low_faces)
+    surface, _, _ = lower_caster.closest(face_vertices[up_idx])
     gap = np.linalg.norm(surface - face_vertices[up_idx], axis=1)
     touching = gap < 0.04 * es0
     # ... and far from it along the surface: across a slit the way round is by the corner;
@@ -401,7 +473,9 @@ def lip_contact(
     front_z = np.full(column.max() + 1, -np.inf)
     np.maximum.at(front_z, column, z)
     front = z > front_z[column] - 0.1 * es0
-    return u_idx[front], low[front], low_idx[nearest[front]]
+    upper_faces = faces[upper[faces].all(axis=1)]
+    return LipSlit(u_idx[front], low[front], low_idx[nearest[front]], face_vertices,
+                   upper_faces, lower_caster, low_idx, SLIT_FRONT_GAP * es0)
 
 
 def refine_deepest_near(

@@ -62,14 +62,23 @@ def _ear_points(
         value = sign * points[:, axis]
         return points[value > value.max() - step].mean(axis=0)
 
-    top, bottom, back = extreme(p, 1, 1.0), extreme(p, 1, -1.0), extreme(p, 2, -1.0)
-    # Contact points: where the ear's front edge meets the head, at the top and the bottom of
-    # its height: the most forward part of the ear in its upper and its lower third. (The
-    # least lateral vertex at those heights jumped onto the cheek between a mesh and its
-    # rotated copy.)
-    height = top[1] - bottom[1]
-    upper = extreme(p[p[:, 1] > top[1] - height / 3], 2, 1.0)
-    lower = extreme(p[p[:, 1] < bottom[1] + height / 3], 2, 1.0)
+    def ear(depth: float) -> np.ndarray:
+        """(top, back, bottom, lower, upper) of the part within ``depth`` of the outermost."""
+        p = hits[np.flatnonzero(found)[x > x.max() - depth * es0]]
+        top, bottom, back = extreme(p, 1, 1.0), extreme(p, 1, -1.0), extreme(p, 2, -1.0)
+        # Contact points: where the ear's front edge meets the head, at the top and the
+        # bottom of its height: the most forward part of the ear in its upper and its lower
+        # third. (The least lateral vertex at those heights jumped onto the cheek between a
+        # mesh and its rotated copy.)
+        height = top[1] - bottom[1]
+        upper = extreme(p[p[:, 1] > top[1] - height / 3], 2, 1.0)
+        lower = extreme(p[p[:, 1] < bottom[1] + height / 3], 2, 1.0)
+        return np.stack([top, back, bottom, lower, upper])
+
+    # Where the ear's outline is cut moves as the outermost hit moves: averaged over cuts
+    # 0.08-0.16 ES0 deep, the points move smoothly.
+    top, back, bottom, lower, upper = np.mean([ear(d) for d in (0.08, 0.1, 0.12, 0.14, 0.16)],
+                                              axis=0)
     if side > 0:
         return {"10.1": top, "10.3": back, "10.5": bottom, "10.7": lower, "10.9": upper}
     return {"10.2": top, "10.4": back, "10.6": bottom, "10.8": lower, "10.10": upper}

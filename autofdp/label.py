@@ -412,24 +412,26 @@ def _label_from_camera(
     return rig
 
 
-#: MediaPipe's jaw-corner outline points (2.14, 2.13): where the frontal view grazes the jaw.
-_JAW_OUTLINE = (172, 397)
+#: MediaPipe's face-outline points the rig uses: jaw corners (2.14, 2.13), chin corners (2.12,
+#: 2.11) and hairline (11.1-11.3). The frontal view grazes the surface there.
+_OUTLINE = (172, 397, 176, 400, 10, 103, 332)
 
 
 def _onto_frontal_rays(
     consensus, fallback: np.ndarray, camera: Camera, landmarks: FaceLandmarks
 ) -> None:
-    """Put the jaw-corner outline points on their rays in the frontal view (in place).
+    """Put the face-outline points on their rays in the frontal view (in place).
 
     ``consensus`` (:func:`combine_views`) and ``fallback (478, 3)`` (for the points no view
     placed) are changed.
 
-    Each view's face outline is a different line on the jaw, so the views' consensus mixes
-    them (its height moved by 5 % of ES0 between a mesh and its moved copy). The frontal
-    view's own ray fixes where the point is across the face; the refinement then finds its
-    depth on the side of the jaw (:func:`autofdp.fdp_map.refine_jaw_corner`).
+    Each view's face outline is a different line on the face, so the views' consensus mixes
+    them (the jaw corners' height moved by 5 % of ES0 between a mesh and its moved copy). The
+    frontal view's own ray fixes where the point is across the face; the jaw corners then
+    find their depth on the side of the jaw (:func:`autofdp.fdp_map.refine_jaw_corner`), the
+    others on the surface nearest the ray.
     """
-    ids = list(_JAW_OUTLINE)
+    ids = list(_OUTLINE)
     origins, directions = camera.rays(landmarks.xy[ids])
     for k, i in enumerate(ids):
         target = consensus.point if consensus.valid[i] else fallback

@@ -227,28 +227,30 @@ def _lip_contact(
     contact = lip_contact(face_v, scene.mesh.faces, seeds[0], seeds[1], es0)
     if contact is None:
         return False
-    upper_ids, lower, lower_ids = contact
-    upper = face_v[upper_ids]
+    slit = contact
+    upper, lower = face_v[slit.upper], slit.lower_point
 
-    def front_most_at(x: float) -> int:
-        # The slit is a band of touching pairs going back into the mouth; the lip line the
-        # front sees (and annotators mark: iBUG 62/66 on ICT) is its front edge at the column
-        # of pairs nearest x.
-        dx = np.abs(upper[:, 0] - x)
+    def front_at(x: float) -> tuple[np.ndarray, np.ndarray, int]:
+        # The slit is a band of touching lips going back into the mouth; the lip line the
+        # front sees (and annotators mark: iBUG 62/66 on ICT) is its front edge.
+        found = slit.front_at(x)
+        if found is not None:
+            return found
+        dx = np.abs(upper[:, 0] - x)  # no cut there: the front-most pair of the nearest column
         near = np.flatnonzero(dx < dx.min() + 0.01 * es0)
-        return int(near[np.argmax(upper[near, 2] + lower[near, 2])])
+        k = int(near[np.argmax(upper[near, 2] + lower[near, 2])])
+        return upper[k], lower[k], int(slit.lower[k])
 
     chosen: dict[str, tuple[np.ndarray, int | None]] = {}
     if (np.abs(upper[:, 0]) < 0.05 * es0).any():  # the frame's x = 0 is the midline
-        k = front_most_at(0.0)
-        chosen["2.2"], chosen["2.3"] = (upper[k], None), (lower[k], int(lower_ids[k]))
+        up, low, low_vertex = front_at(0.0)
+        chosen["2.2"], chosen["2.3"] = (up, None), (low, low_vertex)
     # The inner-lip midpoints between the middle and the corners, on their own lip: the
     # landmark's ray lands in the slit, as near one lip as the other.
     for fdp in ("2.6", "2.7", "2.8", "2.9"):
         if fdp in face_fdp:
-            k = front_most_at(face_fdp[fdp][0])
-            chosen[fdp] = (upper[k], None) if fdp in ("2.6", "2.7") else (lower[k],
-                                                                          int(lower_ids[k]))
+            up, low, low_vertex = front_at(face_fdp[fdp][0])
+            chosen[fdp] = (up, None) if fdp in ("2.6", "2.7") else (low, low_vertex)
     # The inner corners: where the slit ends, the middle of its pairs within 0.02 ES0 of
     # its outermost one on that side.
     middle = 0.5 * (upper + lower)
