@@ -122,13 +122,20 @@ class Openings:
 
 
 def find_openings(
-    face_vertices: np.ndarray, loops: list[np.ndarray], fdp: dict[str, np.ndarray], es0: float
+    face_vertices: np.ndarray,
+    loops: list[np.ndarray],
+    fdp: dict[str, np.ndarray],
+    es0: float,
+    skin_distance: list[float] | None = None,
 ) -> Openings:
     """Pick the boundary loops that are the eye and mouth openings.
 
     A loop is an opening of a feature when its two extreme points along x match the feature's
     corners from the landmarks within 0.25 ES0, and its height is small (a slit, not the
-    whole face's border).
+    whole face's border). Of several such loops (ICT has the lid margin of an eye-blend strip,
+    an eye-occlusion film and eyelashes around each eye) the one nearest the skin wins, then
+    the best match: by the match alone, the strip's and the film's loops, 0.016 ES0 apart,
+    took turns from one labelling of a moved copy to the next.
 
     Parameters
     ----------
@@ -140,6 +147,8 @@ def find_openings(
         Landmark-based FDP points in the face frame (needs the eye and lip corners).
     es0 : float
         Eye separation, for tolerances.
+    skin_distance : list of float, optional
+        Per loop, the mean distance of its vertices from the skin (the face's own surface).
     """
     openings = Openings()
     targets = {
@@ -150,18 +159,21 @@ def find_openings(
     for name, (a, b) in targets.items():
         if a not in fdp or b not in fdp:
             continue
-        best, best_err = None, 0.25 * es0
+        best, best_key = None, (np.inf, 0.25 * es0)
         corner_a, corner_b = fdp[a], fdp[b]
         width = abs(corner_b[0] - corner_a[0])
-        for loop in loops:
+        for k, loop in enumerate(loops):
             p = face_vertices[loop]
             lo, hi = p[np.argmin(p[:, 0])], p[np.argmax(p[:, 0])]
             height = p[:, 1].max() - p[:, 1].min()
             if height > 0.8 * width or len(loop) > 4000:
                 continue
             err = max(np.linalg.norm(lo - corner_a), np.linalg.norm(hi - corner_b))
-            if err < best_err:
-                best, best_err = loop, err
+            if err >= 0.25 * es0:
+                continue
+            key = (skin_distance[k] if skin_distance is not None else 0.0, err)
+            if key < best_key:
+                best, best_key = loop, key
         setattr(openings, name, best)
         if best is None:
             openings.notes.append(f"no {name.replace('_', ' ')} opening in the mesh")
@@ -169,14 +181,34 @@ def find_openings(
 
 
 def refine_corner(
-    face_vertices: np.ndarray, loop: np.ndarray, point: np.ndarray, outward: float
+    face_vertices: np.ndarray, loop: np.ndarray, point: np.ndarray, outward: float, es0: float
 ) -> np.ndarray:
-    """The opening's end on the side of ``point``: its extreme vertex along ``outward`` x.
+    """The opening's corner on the side of ``point``: its sharpest turn near its end along x.
 
-    ``outward`` is +1 for a corner at the opening's +x end, -1 for the -x end.
+    ``outward`` is +1 for a corner at the opening's +x end, -1 for the -x end. Among the loop's
+    vertices within 0.1 ES0 of its extreme along x, the corner is where the loop turns most
+    sharply (the angle between the loop 0.04 ES0 before and after, measured along it, so the
+    mesh's density does not change it). The extreme vertex itself flipped between two vertices
+    5.6 % of ES0 apart at ICT's inner eye corner when the frame turned a fraction of a degree.
     """
     p = face_vertices[loop]
-    return p[np.argmax(outward * p[:, 0])]
+    x = outward * p[:, 0]
+    near = np.flatnonzero(x > x.max() - 0.1 * es0)
+    closed = np.vstack([p, p[:1]])
+    arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(closed, axis=0), axis=1))])
+    total = arc[-1]
+    if total <= 0:
+        return p[np.argmax(x)]
+
+    def at(length: np.ndarray) -> np.ndarray:
+        length = np.mod(length, total)
+        return np.stack([np.interp(length, arc, closed[:, d]) for d in range(3)], axis=1)
+
+    step = 0.04 * es0
+    before, after = at(arc[near] - step) - p[near], at(arc[near] + step) - p[near]
+    cos = np.einsum("nd,nd->n", before, after) / np.maximum(
+        np.linalg.norm(before, axis=1) * np.linalg.norm(after, axis=1), 1e-300)
+    return p[near[np.argmax(cos)]]  # the smallest angle between the two ways along the loop
 
 
 def refine_mid(

@@ -27,6 +27,7 @@ from autofdp.fdp_map import FdpEstimate, boundary_loops, landmark_rules
 from autofdp.head_points import head_points
 from autofdp.landmarks import FaceLandmarks, LandmarkDetector, landmark_confidence
 from autofdp.mesh_io import FaceMesh, axis_orientations
+from autofdp.raycast import SurfaceCaster
 from autofdp.refine import (
     LEFT_LID,
     RIGHT_LID,
@@ -53,6 +54,9 @@ FACE_MARGIN = 1.5
 
 #: At most this many re-framings to face the mesh head-on (each turns by what is left).
 MAX_FRONTALISE = 5
+
+#: At most this many times a turn that lost the face is halved.
+MAX_HALVINGS = 3
 
 #: A back-projected landmark farther than this (in ES0) from the depth the detector expects
 #: for it is hidden or off the silhouette in that view.
@@ -207,6 +211,17 @@ def _frontal_camera(scene: LabelScene, points: np.ndarray, size: int) -> Camera:
     return framing_camera(points[ok], -z, y, size, size, margin=FACE_MARGIN, yfov=FACE_YFOV)
 
 
+def _between(a: Camera, b: Camera, t: float) -> Camera:
+    """The camera a fraction ``t`` of the way from ``a`` to ``b`` (turn and position)."""
+    from scipy.spatial.transform import Rotation, Slerp
+
+    turn = Slerp([0.0, 1.0], Rotation.from_matrix(np.stack([a.pose[:3, :3], b.pose[:3, :3]])))
+    pose = np.eye(4)
+    pose[:3, :3] = turn([t]).as_matrix()[0]
+    pose[:3, 3] = (1 - t) * a.eye + t * b.eye
+    return Camera(pose=pose, yfov=b.yfov, width=b.width, height=b.height)
+
+
 def _detect(scene: LabelScene, detector: LandmarkDetector, camera: Camera) -> FaceLandmarks:
     return detector.detect(scene.render(camera))
 
@@ -223,17 +238,46 @@ def _views_around(camera: Camera, center: np.ndarray, views: tuple) -> list[Came
     return cams
 
 
-def _facing_score(detector: LandmarkDetector, image: np.ndarray) -> float:
+def _facing_score(
+    detector: LandmarkDetector, image: np.ndarray, camera: Camera, rotation: np.ndarray,
+    caster: SurfaceCaster,
+) -> float:
     """How surely ``image`` shows a face seen from the front, 0-1.
 
     BlazeFace alone scores a profile about as high as a frontal face (0.88 against 0.88 for
     the ICT head turned by 90 degrees), so the landmark model's presence and the mean of its
-    per-point facing term (:func:`landmark_confidence`, near 0 on a cheek seen edge-on) decide.
+    per-point facing term (:func:`landmark_confidence`, near 0 on a cheek seen edge-on) count,
+    and so does the shape the landmarks land on (:func:`_face_shape_score`): the landmark model
+    also fits a face, with presence 0.77, to an upside-down forehead and eyes.
+    ``camera`` saw the mesh turned by ``rotation``; ``caster`` casts against the mesh as loaded.
     """
     lm = detector.detect(image)
     if not lm:
         return 0.0
-    return float(lm.face_score * np.mean(landmark_confidence(lm, image.shape)))
+    origins, directions = camera.rays(lm.xy)
+    hits = caster.cast(origins @ rotation, directions @ rotation)
+    points = np.where(hits.hit[:, None], hits.point, np.nan) @ rotation.T
+    return float(lm.face_score * np.mean(landmark_confidence(lm, image.shape))
+                 * _face_shape_score(points))
+
+
+def _face_shape_score(points: np.ndarray) -> float:
+    """0-1: back-projected landmarks ``(478, 3)`` lie on a face: the nose in front of the eyes.
+
+    The nose tip (landmark 4) stands 0.4-0.6 eye widths in front of the eye corners on a face;
+    a fit to something else puts it level with them or behind.
+    """
+    corners = points[list(_RIGHT_EYE + _LEFT_EYE)]
+    if not np.isfinite(corners).all() or not np.isfinite(points[4]).all():
+        return 0.0
+    pairs, _ = _symmetry()
+    if np.isfinite(points[pairs].reshape(len(pairs), -1)).all(axis=1).sum() < 20:
+        return 0.0
+    frame = _landmark_frame(points)
+    width = float(np.linalg.norm(corners[3] - corners[0]))
+    protrusion = float((points[4] - corners.mean(axis=0)) @ frame.axes[2]) / max(width, 1e-300)
+    logger.debug("face shape: nose %.2f eye widths in front of the eyes", protrusion)
+    return float(np.clip(protrusion / 0.2, 0.0, 1.0))
 
 
 def _choose_orientation(
@@ -248,6 +292,7 @@ def _choose_orientation(
     """
     size = 256
     used = np.unique(mesh.faces)
+    caster = SurfaceCaster(mesh.vertices, mesh.faces)
     with Renderer(mesh, size, size) as renderer:
         views = []
         for rotation in axis_orientations():
@@ -266,12 +311,34 @@ def _choose_orientation(
             rotation, vertices, camera, image = views[k]
             box = found[k][0]
             if small_faces:
-                image = renderer.draw(vertices, _zoom_on_box(camera, box))
-            facing[k] = _facing_score(detector, image)
-    best = int(np.argmax(facing)) if facing.max() > 0 else int(np.argmax(scores))
-    logger.debug("orientation scores: detector %s, facing %s", np.round(scores, 2),
-                 np.round(facing, 2))
-    return views[best][0], float(scores[best])
+                camera = _zoom_on_box(camera, box)
+                image = renderer.draw(vertices, camera)
+            facing[k] = _facing_score(detector, image, camera, rotation, caster)
+        best = int(np.argmax(facing)) if facing.max() > 0 else int(np.argmax(scores))
+        logger.debug("orientation scores: detector %s, facing %s", np.round(scores, 2),
+                     np.round(facing, 2))
+        rotation = views[best][0]
+        if small_faces or facing[best] <= 0:
+            return rotation, float(scores[best])
+        # The nearest of the 24 can still leave the face turned by up to ~60 degrees, which
+        # the landmark model may not take (a random rotation of ICT: presence 0.38): turn the
+        # mesh about the view's x and y by 30, then 15 degrees while the face looks squarer.
+        best_facing = facing[best]
+        for step in (30.0, 15.0):
+            for axis in np.eye(3)[:2]:
+                for sign in (1.0, -1.0):
+                    candidate = _rotation_about(axis, sign * step) @ rotation
+                    vertices = mesh.vertices @ candidate.T
+                    camera = framing_camera(vertices[used], np.array([0.0, 0.0, -1.0]),
+                                            np.array([0.0, 1.0, 0.0]), size, size, margin=1.05)
+                    score = _facing_score(detector, renderer.draw(vertices, camera), camera,
+                                          candidate, caster)
+                    if score > best_facing:
+                        best_facing, best_rotation = score, candidate
+            if best_facing > facing[best]:
+                rotation = best_rotation
+        logger.debug("orientation refined: facing %.2f -> %.2f", facing[best], best_facing)
+    return rotation, float(scores[best])
 
 
 def _zoom_on_box(camera: Camera, box: np.ndarray) -> Camera:
@@ -335,23 +402,37 @@ def _label(
     # Turn the camera until it looks at the face head-on: whatever the mesh's rotation, the
     # final view is then the same, and so are the landmarks.
     caster = scene.caster
-    for _ in range(MAX_FRONTALISE):
+    good: tuple[Camera, np.ndarray] | None = None  # the last view the detector accepted
+    turns = halvings = 0
+    while turns < MAX_FRONTALISE:
         lm = _detect(scene, detector, camera)
         if not lm:
-            raise MeshError(
-                f"{mesh.path}: no face found on the mesh ({lm.reason}); check its orientation "
-                "(--up/--front, or --auto-orient) or that it is a face"
-            )
+            if good is None or halvings >= MAX_HALVINGS:
+                if good is not None:
+                    camera, points = good  # as far as the detector follows
+                    break
+                raise MeshError(
+                    f"{mesh.path}: no face found on the mesh ({lm.reason}); check its "
+                    "orientation (--up/--front, or --auto-orient) or that it is a face"
+                )
+            # A face seen obliquely gives rough axes, and the turn they ask for can overshoot
+            # into a view the detector does not take (a random rotation of ICT: presence
+            # 0.01 after a 36-degree turn): go half as far.
+            camera = _between(good[0], camera, 0.5)
+            halvings += 1
+            continue
         hits = backproject(caster, camera, lm.xy)
         # Rough axes are enough here: take every hit, even a grazing one.
         points = hits.raw_point
         if not np.isfinite(points[list(_RIGHT_EYE + _LEFT_EYE + _MOUTH)]).all():
             raise MeshError(f"{mesh.path}: the eyes and mouth the detector found are not on the "
                             "mesh's surface")
+        good = (camera, points)
         new_camera = _frontal_camera(scene, points, size)
         turn = np.degrees(np.arccos(np.clip(
             (np.trace(new_camera.pose[:3, :3].T @ camera.pose[:3, :3]) - 1) / 2, -1, 1)))
         camera = new_camera
+        turns += 1
         logger.debug("frontalise: turned %.2f degrees", turn)
         if turn < 0.5:
             break

@@ -61,9 +61,13 @@ class SurfaceCaster:
 
         self.vertices = np.asarray(vertices, np.float64)
         self.faces = np.asarray(faces, np.int64)
+        # Open3D works in float32: the triangles go in about the mesh's own centre, so a mesh
+        # far from the origin is cast against as precisely as one at it.
+        used = self.vertices[np.unique(self.faces)] if len(self.faces) else self.vertices
+        self._offset = 0.5 * (used.min(axis=0) + used.max(axis=0)) if len(used) else np.zeros(3)
         self._scene = o3d.t.geometry.RaycastingScene()
         self._scene.add_triangles(
-            o3d.core.Tensor(self.vertices.astype(np.float32)),
+            o3d.core.Tensor((self.vertices - self._offset).astype(np.float32)),
             o3d.core.Tensor(self.faces.astype(np.uint32)),
         )
         tri = self.vertices[self.faces]
@@ -75,7 +79,7 @@ class SurfaceCaster:
         """Cast rays ``origins (n, 3)``, unit ``directions (n, 3)`` and return the first hits."""
         import open3d as o3d
 
-        rays = np.hstack([origins, directions]).astype(np.float32)
+        rays = np.hstack([np.asarray(origins, float) - self._offset, directions]).astype(np.float32)
         result = self._scene.cast_rays(o3d.core.Tensor(rays))
         face = result["primitive_ids"].numpy().astype(np.int64)
         missed = face == np.iinfo(np.uint32).max
@@ -108,7 +112,8 @@ class SurfaceCaster:
         """
         import open3d as o3d
 
-        query = o3d.core.Tensor(np.asarray(points, np.float32).reshape(-1, 3))
+        query = o3d.core.Tensor(
+            (np.asarray(points, float).reshape(-1, 3) - self._offset).astype(np.float32))
         result = self._scene.compute_closest_points(query)
         face = result["primitive_ids"].numpy().astype(np.int64)
         uv = result["primitive_uvs"].numpy().astype(np.float64)

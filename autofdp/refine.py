@@ -140,7 +140,7 @@ def refine_on_geometry(
     face_v = frame.to_face(scene.vertices)
     face_fdp = {i: frame.to_face(e.point[None])[0] for i, e in estimates.items()}
     loops = boundary_loops(scene.mesh.faces)
-    openings = find_openings(face_v, loops, face_fdp, es0)
+    openings = find_openings(face_v, loops, face_fdp, es0, _skin_distance(scene, estimates, loops))
     rules = {r.fdp: r.refine for r in landmark_rules()}
 
     def put(fdp: str, p: np.ndarray, how: str) -> None:
@@ -160,7 +160,7 @@ def refine_on_geometry(
             continue
         p = face_fdp[fdp]
         if fdp in corner_side and (loop := getattr(openings, corner_side[fdp][0])) is not None:
-            put(fdp, refine_corner(face_v, loop, p, corner_side[fdp][1]), "opening")
+            put(fdp, refine_corner(face_v, loop, p, corner_side[fdp][1], es0), "opening")
         elif fdp in mids and (loop := getattr(openings, mids[fdp][0])) is not None:
             put(fdp, refine_mid(face_v, loop, p, mids[fdp][1]), "opening")
         elif refine == "nose_tip":
@@ -184,6 +184,24 @@ def refine_on_geometry(
         elif refine == "chin":
             profile = _midline_profile(scene, frame, p[1] - 0.5 * es0, p[1] + 0.2 * es0, es0)
             put(fdp, refine_chin(profile, p, es0), "chin")
+
+
+def _skin_distance(
+    scene: LabelScene, estimates: dict[str, FdpEstimate], loops: list[np.ndarray]
+) -> list[float]:
+    """Per boundary loop, the mean distance of its vertices from the skin (mesh units).
+
+    The skin is the connected part nearest most of the feature points.
+    """
+    from scipy.spatial import cKDTree
+
+    used = scene.used
+    _, nearest = cKDTree(scene.vertices[used]).query(np.stack([e.point for e in
+                                                               estimates.values()]))
+    labels = scene.components
+    skin = used[labels[used] == np.bincount(labels[used[nearest]]).argmax()]
+    tree = cKDTree(scene.vertices[skin])
+    return [float(tree.query(scene.vertices[loop])[0].mean()) for loop in loops]
 
 
 def _cast_face(
