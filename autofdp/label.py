@@ -240,7 +240,7 @@ def _views_around(camera: Camera, center: np.ndarray, views: tuple) -> list[Came
 
 def _facing_score(
     detector: LandmarkDetector, image: np.ndarray, camera: Camera, rotation: np.ndarray,
-    caster: SurfaceCaster,
+    caster: SurfaceCaster, shift: np.ndarray | None = None,
 ) -> float:
     """How surely ``image`` shows a face seen from the front, 0-1.
 
@@ -249,13 +249,15 @@ def _facing_score(
     per-point facing term (:func:`landmark_confidence`, near 0 on a cheek seen edge-on) count,
     and so does the shape the landmarks land on (:func:`_face_shape_score`): the landmark model
     also fits a face, with presence 0.77, to an upside-down forehead and eyes.
-    ``camera`` saw the mesh turned by ``rotation``; ``caster`` casts against the mesh as loaded.
+    ``camera`` saw the mesh turned by ``rotation`` and moved by ``shift``; ``caster`` casts
+    against the mesh as loaded.
     """
     lm = detector.detect(image)
     if not lm:
         return 0.0
+    shift = np.zeros(3) if shift is None else shift
     origins, directions = camera.rays(lm.xy)
-    hits = caster.cast(origins @ rotation, directions @ rotation)
+    hits = caster.cast((origins - shift) @ rotation, directions @ rotation)
     points = np.where(hits.hit[:, None], hits.point, np.nan) @ rotation.T
     return float(lm.face_score * np.mean(landmark_confidence(lm, image.shape))
                  * _face_shape_score(points))
@@ -286,9 +288,10 @@ def _choose_orientation(
     """The axis orientation whose whole-mesh view shows the face most surely from the front.
 
     All 24 are tried with the face detector on the whole view first; the slower search of
-    image windows for a small face (a full body) runs only when no whole view shows one. The
-    candidates the detector accepts are then ranked by :func:`_facing_score`, on the whole view
-    or, for a small face, on a view re-framed on it.
+    image windows for a small face (a full body) runs only when no whole view shows one that
+    the landmark model confirms. The candidates the detector accepts are ranked by
+    :func:`_facing_score`, on the whole view or, for a small face, on a view re-framed on it;
+    the best is then turned a little while the face looks squarer.
     """
     size = 256
     used = np.unique(mesh.faces)
@@ -303,40 +306,47 @@ def _choose_orientation(
         for small_faces in (False, True):
             found = [_find_face_box(detector, view[3], small_faces) for view in views]
             scores = np.array([score for _, score in found])
-            if scores.max() >= MIN_FACE_SCORE:
+            facing = np.zeros(len(views))
+            for k in np.flatnonzero(scores >= MIN_FACE_SCORE):
+                rotation, vertices, camera, image = views[k]
+                if small_faces:
+                    camera = _zoom_on_box(camera, found[k][0])
+                    image = renderer.draw(vertices, camera)
+                facing[k] = _facing_score(detector, image, camera, rotation, caster)
+            # A whole view of a body can score 0.5 on its torso; only a face the landmark
+            # model confirms ends the search.
+            if facing.max() > 0:
                 break
-        candidates = np.flatnonzero(scores >= MIN_FACE_SCORE)
-        facing = np.zeros(len(views))
-        for k in candidates:
-            rotation, vertices, camera, image = views[k]
-            box = found[k][0]
-            if small_faces:
-                camera = _zoom_on_box(camera, box)
-                image = renderer.draw(vertices, camera)
-            facing[k] = _facing_score(detector, image, camera, rotation, caster)
         best = int(np.argmax(facing)) if facing.max() > 0 else int(np.argmax(scores))
         logger.debug("orientation scores: detector %s, facing %s", np.round(scores, 2),
                      np.round(facing, 2))
-        rotation = views[best][0]
-        if small_faces or facing[best] <= 0:
+        rotation, vertices, camera, _ = views[best]
+        if scores[best] < MIN_FACE_SCORE:
             return rotation, float(scores[best])
         # The nearest of the 24 can still leave the face turned by up to ~60 degrees, which
         # the landmark model may not take (a random rotation of ICT: presence 0.38): turn the
-        # mesh about the view's x and y by 30, then 15 degrees while the face looks squarer.
+        # mesh about the face's centre, with the camera fixed on it, by 30 and then 15
+        # degrees about the view's x and y while the face looks squarer.
+        if small_faces:
+            camera = _zoom_on_box(camera, found[best][0])
+        center = camera.eye + camera.forward * float(np.linalg.norm(
+            np.median(vertices[used], axis=0) - camera.eye))
+        hit = caster.cast(((camera.eye @ rotation))[None], (camera.forward @ rotation)[None])
+        if hit.hit[0]:
+            center = hit.point[0] @ rotation.T
         best_facing = facing[best]
         for step in (30.0, 15.0):
+            best_rotation = rotation
             for axis in np.eye(3)[:2]:
                 for sign in (1.0, -1.0):
-                    candidate = _rotation_about(axis, sign * step) @ rotation
-                    vertices = mesh.vertices @ candidate.T
-                    camera = framing_camera(vertices[used], np.array([0.0, 0.0, -1.0]),
-                                            np.array([0.0, 1.0, 0.0]), size, size, margin=1.05)
-                    score = _facing_score(detector, renderer.draw(vertices, camera), camera,
-                                          candidate, caster)
+                    turn = _rotation_about(axis, sign * step)
+                    candidate = turn @ rotation
+                    shift = center - turn @ center
+                    image = renderer.draw(mesh.vertices @ candidate.T + shift, camera)
+                    score = _facing_score(detector, image, camera, candidate, caster, shift)
                     if score > best_facing:
                         best_facing, best_rotation = score, candidate
-            if best_facing > facing[best]:
-                rotation = best_rotation
+            rotation = best_rotation
         logger.debug("orientation refined: facing %.2f -> %.2f", facing[best], best_facing)
     return rotation, float(scores[best])
 
