@@ -103,13 +103,19 @@ class Consensus:
     valid: np.ndarray
 
 
-def combine_views(views: list[ViewHits], inlier_radius: float, iterations: int = 8) -> Consensus:
+def combine_views(
+    views: list[ViewHits], inlier_radius: float, iterations: int = 8, first: int | None = 0
+) -> Consensus:
     """Robust consensus of the same landmarks seen in several views.
 
     A weighted mean whose weights fall off smoothly with the distance from the consensus
-    (Welsch's M-estimator, ``exp(-(d / inlier_radius)^2)``, iterated from the best-supported
-    view's point). Hard inlier cut-offs made the result jump whenever a view's point crossed
-    the radius: several percent of ES0 between a mesh and its moved copy.
+    (Welsch's M-estimator, ``exp(-(d / inlier_radius)^2)``), iterated from where view
+    ``first``'s ray meets the surface, unless the best-supported view's point leads to a group
+    of views with more than twice the support.
+    Hard inlier cut-offs made the result jump whenever a view's point crossed the radius
+    (several percent of ES0 between a mesh and its moved copy); where the views fall into two
+    groups (a nostril's edge, 16 % of ES0 apart on the Lee Perry-Smith scan), starting from the
+    best-supported one flipped between them when a third view came and went.
 
     Parameters
     ----------
@@ -120,6 +126,8 @@ def combine_views(views: list[ViewHits], inlier_radius: float, iterations: int =
         this far from the consensus counts 2 % as much as one on it.
     iterations : int
         Re-weighting rounds.
+    first : int, optional
+        The view to start from (the frontal one), or None for the best-supported.
     """
     points = np.stack([v.point for v in views])  # (v, k, 3)
     weights = np.stack([v.weight for v in views])  # (v, k)
@@ -131,14 +139,26 @@ def combine_views(views: list[ViewHits], inlier_radius: float, iterations: int =
     support = np.einsum("kj,kij->ki", w, np.exp(-((d / inlier_radius) ** 2)))
     support = np.where(valid.T, support, -1.0)
     k = np.arange(p.shape[0])
-    center = p[k, np.argmax(support, axis=1)]
-    for _ in range(iterations):
-        dist = np.linalg.norm(p - center[:, None, :], axis=-1)
-        a = w * np.exp(-((dist / inlier_radius) ** 2))
-        total = a.sum(axis=1)
-        center = np.where(total[:, None] > 0,
-                          np.einsum("kv,kvd->kd", a, p) / np.maximum(total, 1e-300)[:, None],
-                          center)
+
+    def settle(center: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        for _ in range(iterations):
+            dist = np.linalg.norm(p - center[:, None, :], axis=-1)
+            a = w * np.exp(-((dist / inlier_radius) ** 2))
+            total = a.sum(axis=1)
+            center = np.where(total[:, None] > 0,
+                              np.einsum("kv,kvd->kd", a, p) / np.maximum(total, 1e-300)[:, None],
+                              center)
+        return center, total
+
+    center, total = settle(p[k, np.argmax(support, axis=1)])
+    if first is not None and first < len(views):
+        # From where the first view's ray meets the surface, seen squarely or not; kept where
+        # the views there carry at least half the support of the best-supported group.
+        raw = views[first].raw_point
+        known = np.isfinite(raw).all(axis=1)
+        mine, mine_total = settle(np.where(known[:, None], raw, center))
+        keep = known & (mine_total >= 0.5 * total) & (mine_total > 0)
+        center[keep], total[keep] = mine[keep], mine_total[keep]
     dist = np.linalg.norm(p - center[:, None, :], axis=-1)
     inlier = valid.T & (dist < inlier_radius)
     any_view = valid.any(axis=0) & (total > 0)

@@ -53,7 +53,10 @@ FACE_YFOV = 0.5
 FACE_MARGIN = 1.5
 
 #: At most this many re-framings to face the mesh head-on (each turns by what is left).
-MAX_FRONTALISE = 5
+MAX_FRONTALISE = 8
+
+#: Frontalisation stops when a turn is smaller than this (degrees).
+FRONTAL_TOLERANCE = 0.25
 
 #: At most this many times a turn that lost the face is halved.
 MAX_HALVINGS = 3
@@ -432,19 +435,28 @@ def _label(
             halvings += 1
             continue
         hits = backproject(caster, camera, lm.xy)
-        # Rough axes are enough here: take every hit, even a grazing one.
+        # The axes from the points seen squarely: the outline's grazing hits slide along
+        # their rays from one view to the next, and with them the frontal view (on the Lee
+        # Perry-Smith scan it never settled, turning by 1-2.5 degrees each time). A view
+        # far from frontal may see few squarely: then every hit.
         points = hits.raw_point
+        squarely = np.where(hits.valid[:, None], hits.point, np.nan)
+        pairs, _ = _symmetry()
+        if hits.valid[pairs].all(axis=1).sum() < 100:
+            squarely = points
         if not np.isfinite(points[list(_RIGHT_EYE + _LEFT_EYE + _MOUTH)]).all():
             raise MeshError(f"{mesh.path}: the eyes and mouth the detector found are not on the "
                             "mesh's surface")
         good = (camera, points)
-        new_camera = _frontal_camera(scene, points, size)
+        new_camera = _frontal_camera(scene, squarely, size)
         turn = np.degrees(np.arccos(np.clip(
             (np.trace(new_camera.pose[:3, :3].T @ camera.pose[:3, :3]) - 1) / 2, -1, 1)))
-        camera = new_camera
+        # Near the end, go half way: where successive views ask for turns back and forth
+        # (the photo fixture: 0.4-0.5 degrees each time), that settles in the middle.
+        camera = new_camera if turns < 3 else _between(camera, new_camera, 0.5)
         turns += 1
         logger.debug("frontalise: turned %.2f degrees", turn)
-        if turn < 0.5:
+        if turn < FRONTAL_TOLERANCE:
             break
     stage("frontalise", "camera turned to face the mesh head-on")
     return _label_from_camera(scene, detector, camera, points, options, stage)
@@ -468,11 +480,13 @@ def _label_from_camera(
     landmark_sets: list[FaceLandmarks] = []
     cameras: list[Camera] = []
     frontal_image = None
-    for cam in _views_around(camera, center, options.views):
+    frontal_seen = False
+    for k, cam in enumerate(_views_around(camera, center, options.views)):
         image = scene.render(cam)
         lm = detector.detect(image)
         if not lm:
             continue
+        frontal_seen |= k == 0 and tuple(options.views[0]) == (0, 0)
         if frontal_image is None:
             frontal_image = image
         view_hits.append(backproject(caster, cam, lm.xy, confidence=float(lm.presence),
@@ -483,7 +497,8 @@ def _label_from_camera(
         raise MeshError(f"{mesh.path}: landmarks were not found in any view")
     stage("views", f"landmarks detected in {len(view_hits)} of {len(options.views)} views")
 
-    consensus = combine_views(view_hits, inlier_radius=0.06 * es_guess)
+    consensus = combine_views(view_hits, inlier_radius=0.06 * es_guess,
+                              first=0 if frontal_seen else None)
     lost = _silhouette_points(scene, cameras[0], landmark_sets[0], view_hits[0], es_guess)
     _onto_frontal_rays(consensus, lost, cameras[0], landmark_sets[0])
     covered = covered_eyes(scene, cameras[0], frontal_image, landmark_sets[0])

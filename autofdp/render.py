@@ -328,10 +328,12 @@ def _add_lights(
     pyrender = _pyrender()
     nodes = []
     right, up = camera.pose[:3, 0], camera.pose[:3, 1]
-    # Raking light (the key ~63 degrees above the view, the fills ~73 degrees to the sides)
-    # shows the relief of an untextured face; it is about what the ICT head was tuned under
-    # when the lights still depended on the mesh's units.
-    lights = ((up * 2.0, 3.0), (right * 3.2, 1.2), (-right * 3.2, 1.0))
+    # Raking light (the key 72 degrees above the view, the fills 78 degrees to the sides)
+    # shows the relief of an untextured face to the detector. Measured (labelling accuracy,
+    # median / max % of ES0, ICT and MediaPipe's face): key at 27 degrees 1.7/4.0 and 1.6/5.6
+    # but ICT's brows at 11.8 (limit 12); 45: 1.7/4.7 and 3.3/7.0; 63: 1.8/5.6 and 3.0/6.0;
+    # 72: 2.2/5.7 and 2.3/4.9, brows 9.4 and 4.8 (the best margins all round).
+    lights = ((up * 3.0, 3.0), (right * 4.8, 1.2), (-right * 4.8, 1.0))
     if lighting == "key":
         lights = lights[:1]
     # Directions only (the lights are directional): from the camera's side toward where it

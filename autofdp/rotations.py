@@ -10,9 +10,10 @@ The animation applies them after the FaceDefTables: jaw, eyeballs, head last.
 
 Jaw. Table C-1 moves open_jaw's point 2.1 straight down, and the paper does so with a FaceDefTable
 of the chin region; a real jaw turns about the temporomandibular joints. ``jaw="rotation"``
-(the default) turns the lower face about a hinge axis along the face's x through a point above
-and behind the jaw corners 2.13/2.14, by ``MNS0/1024 / |chin - hinge|`` radians per unit, so the
-chin travels the FAP's distance along its arc. Looking at both with FAP 3 = 700 on the ICT head
+(the default) turns the lower face about an axis along the face's x through the rami, level
+with the mouth, before the ears (10.7/10.8) or behind the jaw corners 2.13/2.14, by
+``MNS0/1024 / |chin - hinge|`` radians per unit, so the chin travels the FAP's distance along its
+arc. Looking at both with FAP 3 = 700 on the ICT head
 and the MediaPipe face (``benchmarks/bench_regions.py --pictures``): the translation barely opens
 the mouth -- the chin moves the full amount but the lower lip, 0.7 ES0 up the chin region, only by
 its small weight, so the chin stretches down and the lips stay nearly shut; the hinge rotation
@@ -50,12 +51,13 @@ EYEBALL_MAX_RESIDUAL = 0.08
 HEAD_PIVOT_ESTIMATE = (0.0, -0.85, -1.1)
 #: The head weight falls from 1 to 0 over this length down the neck, in ES0.
 NECK_BLEND = 0.6
-#: Jaw hinge relative to the midpoint of the jaw corners 2.13/2.14 (face frame, ES0): the
-#: condyles are about 28 mm above and 6 mm behind the gonion.
-HINGE_FROM_JAW_CORNERS = (0.45, -0.1)
+#: Depth of the jaw's opening axis in front of the ears' lower contact points 10.7/10.8, and
+#: behind the jaw corners 2.13/2.14 (the jaw's widest point at the corner's height), in ES0.
+HINGE_BEFORE_EARS = 0.35
+HINGE_BEHIND_JAW_CORNERS = 0.35
 #: Width of the jaw's fade from the lower lip into the upper lip around the mouth corners, MW0.
 JAW_CORNER_BLEND = 0.3
-#: Jaw hinge when 2.13/2.14 are unlabelled (face frame, ES0 from the pupils' midpoint).
+#: Jaw hinge when neither ears nor jaw corners are labelled (face frame, ES0 from the pupils).
 HINGE_ESTIMATE = (0.0, -0.45, -1.0)
 
 
@@ -217,15 +219,24 @@ def jaw_rotation(builder: RegionBuilder, rig: Mapping, labels: np.ndarray,
     v = builder.vertices
     chin_id = builder.fdp_vertex("2.1")
     chin = v[chin_id]
-    if "2.13" in fdp and "2.14" in fdp:
-        mid = frame.to_face(0.5 * (v[builder.fdp_vertex("2.13")] + v[builder.fdp_vertex("2.14")])
-                            [None])[0]
-        up, back = HINGE_FROM_JAW_CORNERS
-        hinge = _face_point(frame, [0.0, mid[1] + up * es0, mid[2] + back * es0])
-        note = "jaw hinge above and behind the jaw corners 2.13/2.14"
+    # The axis the jaw opens about, rotation and the condyles' forward glide together, runs
+    # through the rami about level with the teeth (near the mandibular foramina): level with
+    # the mouth, a third of the way from the ears' front to the jaw's front edge. (About the
+    # condyles themselves, before the ears, the chin would move back more than down.)
+    face = {i: frame.to_face(v[builder.fdp_vertex(i)][None])[0] for i in fdp
+            if i in ("2.2", "2.3", "8.3", "8.4", "10.7", "10.8", "2.13", "2.14")}
+    mouth = [face[i][1] for i in ("2.2", "2.3", "8.3", "8.4") if i in face]
+    if "10.7" in face and "10.8" in face:
+        depth = 0.5 * (face["10.7"][2] + face["10.8"][2]) + HINGE_BEFORE_EARS * es0
+        note = "jaw hinge through the rami, level with the mouth, before the ears 10.7/10.8"
+    elif "2.13" in face and "2.14" in face:
+        depth = 0.5 * (face["2.13"][2] + face["2.14"][2]) - HINGE_BEHIND_JAW_CORNERS * es0
+        note = "jaw hinge through the rami, level with the mouth, behind the jaw corners"
     else:
-        hinge = _face_point(frame, np.array(HINGE_ESTIMATE) * es0)
-        note = "jaw hinge estimated from the eyes (2.13/2.14 not labelled)"
+        depth = HINGE_ESTIMATE[2] * es0
+        note = "jaw hinge estimated from the eyes (no ears or jaw corners labelled)"
+    height = float(np.mean(mouth)) if mouth else HINGE_ESTIMATE[1] * es0
+    hinge = _face_point(frame, [0.0, height, depth])
     arm = float(np.linalg.norm(chin - hinge))
     # The lower face: every vertex up to the lower lip moves fully, then a raised-cosine fade
     # over half an ES0; never above the lip cut (the lips barrier), and not down the neck.

@@ -14,10 +14,13 @@ from __future__ import annotations
 
 import copy
 import json
+import os
+import subprocess
+import sys
 
 import numpy as np
 import pytest
-from conftest import MESHES, corpus_path, labelled, needs_shared
+from conftest import FIXTURE_FACE, MESHES, corpus_path, labelled, needs_shared
 
 from autofdp.fapu import FaceFrame
 from autofdp.label import LabelOptions, label_mesh
@@ -226,6 +229,27 @@ def test_subdivided_and_decimated_copies():
         copy_mesh.uv = copy_mesh.texture = None
         errors = _landmark_errors(base, label_mesh(copy_mesh), lambda p: p)
         assert np.median(errors) <= 3.0, name
+
+
+def test_labels_are_the_same_in_another_process():
+    """The same mesh gives the same rig in every process. pyrender keeps lights in sets hashed
+    by object id and summed them in that order, so views came out with last-bit differences
+    and the bundled face's labels changed with PYTHONHASHSEED (measured: seeds 1 and 3 agreed,
+    2 did not)."""
+    code = (
+        "import hashlib, json\n"
+        "from autofdp.label import label_mesh\n"
+        "from autofdp.mesh_io import load_mesh\n"
+        f"rig = label_mesh(load_mesh({str(FIXTURE_FACE)!r}))\n"
+        "print(hashlib.md5(json.dumps(rig['fdp'], sort_keys=True).encode()).hexdigest())\n"
+    )
+    digests = set()
+    for seed in ("1", "2"):
+        env = dict(os.environ, PYTHONHASHSEED=seed, PYOPENGL_PLATFORM="egl")
+        out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
+                             text=True, check=True)
+        digests.add(out.stdout.strip().splitlines()[-1])
+    assert len(digests) == 1
 
 
 def test_project_fixture_labels():

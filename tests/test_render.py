@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+import copy
+
 import numpy as np
 import trimesh
+from conftest import FIXTURE_FACE
 from PIL import Image
 
 from autofdp.mesh_io import load_mesh
@@ -109,3 +112,23 @@ def test_draw_follows_new_vertices():
     assert np.abs(before.astype(int) - moved).mean() > 5  # the face moved in the image
     assert np.abs(before.astype(int) - again).max() <= 2  # and came back
     assert set(renderer.timing) >= {"upload", "draw"}
+
+
+def test_a_moved_mesh_renders_like_the_original():
+    """Where the mesh sits does not change the picture: positions go to the GPU about the
+    mesh's own centre and the near plane follows the mesh (it was 1 % of the eye's distance from
+    the origin, and the lights mixed that distance with an absolute length)."""
+    mesh = load_mesh(FIXTURE_FACE)
+    size = float(np.ptp(mesh.vertices, axis=0).max())
+    images = []
+    for scale, shift in ((1.0, np.zeros(3)), (1000.0, np.array([3e4, -2e4, 5e4]) * size)):
+        moved = copy.copy(mesh)
+        moved.vertices = mesh.vertices * scale + shift
+        camera = framing_camera(moved.vertices, np.array([0, 0, -1.0]), np.array([0, 1.0, 0]),
+                                128, 128)
+        with Renderer(moved, 128, 128) as renderer:
+            images.append(renderer.draw(None, camera).astype(int))
+    difference = np.abs(images[0] - images[1])
+    # Identical but for rounding at a few edge pixels.
+    assert (difference > 8).mean() < 0.002, (difference > 8).mean()
+
