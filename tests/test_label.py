@@ -178,57 +178,80 @@ def _transformed(mesh, rotation: np.ndarray, scale: float, shift: np.ndarray):
     return moved
 
 
-def _landmark_errors(base: dict, other: dict, undo) -> np.ndarray:
+def _fdp_errors(base: dict, other: dict, undo) -> dict[str, float]:
+    """Per FDP both rigs label: distance in % of ES0, ``other``'s position mapped by ``undo``."""
     es0 = base["fapu"]["ES0"]
-    out = []
-    for fdp, entry in base["fdp"].items():
-        if entry["method"].startswith("landmark") and fdp in other["fdp"]:
-            p = undo(np.asarray(other["fdp"][fdp]["position"]))
-            out.append(100 * np.linalg.norm(p - np.asarray(entry["position"])) / es0)
-    return np.array(out)
+    return {fdp: 100 * float(np.linalg.norm(undo(np.asarray(other["fdp"][fdp]["position"]))
+                                            - np.asarray(entry["position"]))) / es0
+            for fdp, entry in base["fdp"].items() if fdp in other["fdp"]}
+
+
+def _worst(errors: dict[str, float]) -> str:
+    return " ".join(f"{k}:{v:.2f}" for k, v in sorted(errors.items(), key=lambda kv: -kv[1])[:8])
+
+
+#: Frames the ICT head is put in: (x, y, z Euler degrees, scale, shift in the head's units).
+FRAMES = {
+    "turned, x100, moved": ((37, -61, 113), 100.0, (12.0, -30.0, 7.0)),
+    # Upright already: BlazeFace scored the profile view as high as this one, and picked it.
+    "upright, x100, moved": ((0, 0, 0), 100.0, (12.0, -30.0, 7.0)),
+    # Upside down and small: the landmark model fitted a face to an upside-down forehead.
+    "upside down, x0.01": ((180, 10, -20), 0.01, (-3.0, 4.0, 5.0)),
+}
 
 
 @needs_shared
-def test_invariant_to_rotation_scale_and_translation():
+@pytest.mark.parametrize("name", FRAMES)
+def test_invariant_to_rotation_scale_and_translation(name):
+    """Every FDP, not only the landmark ones, once the transform is undone.
+
+    Measured over 8 random rotations, scales 0.05-370 and moves (with --auto-orient): median
+    0.13 % of ES0, 90th percentile 0.39 %, 99th 1.04 %, largest 1.56 %; 98.5 % of the points
+    within 1 %. The issue asks 1 % for every point: the few above it are ears and the back
+    of the skull, which only the geometry places. The limits leave room for the spread between
+    frames; a real regression (a wrong orientation, a lost view, a flipped choice of loop or
+    group of views) moves points by 5-40 %.
+    """
     from scipy.spatial.transform import Rotation
 
     mesh, base = labelled("ict")
-    rotation = Rotation.from_euler("xyz", [37, -61, 113], degrees=True).as_matrix()
-    scale, shift = 100.0, np.array([12.0, -30.0, 7.0])
+    angles, scale, shift = FRAMES[name]
+    rotation = Rotation.from_euler("xyz", angles, degrees=True).as_matrix()
+    shift = np.asarray(shift) * scale
     rig = label_mesh(_transformed(mesh, rotation, scale, shift), LabelOptions(auto_orient=True))
-    errors = _landmark_errors(base, rig, lambda p: ((p - shift) / scale) @ rotation)
-    # Measured here over repeated runs: median 0.8-1.0 %, 90th percentile 4.8-5.0 % (llvmpipe
-    # is not bit-exact, so runs fall into a few outcomes). The issue's 1 % holds for the median
-    # only, and only just: the final frontal view differs by about a degree, and points the
-    # geometry does not pin down (jaw corners on the silhouette, the hairline of a bald head,
-    # where along the lip slit a corner ends) move by several percent. The limits below leave
-    # room for the run-to-run spread; a real regression (a wrong orientation, a lost view)
-    # moves the median by tens of percent.
-    assert np.median(errors) <= 1.5
-    assert np.percentile(errors, 90) <= 8.0
-    assert rig["fapu"]["ES0"] / scale == pytest.approx(base["fapu"]["ES0"], rel=0.03)
+    assert set(rig["fdp"]) == set(base["fdp"])
+    errors = _fdp_errors(base, rig, lambda p: ((p - shift) / scale) @ rotation)
+    values = np.array(list(errors.values()))
+    assert np.median(values) <= 0.5, _worst(errors)
+    assert np.mean(values <= 1.0) >= 0.9, _worst(errors)
+    assert values.max() <= 3.0, _worst(errors)
+    assert rig["fapu"]["ES0"] / scale == pytest.approx(base["fapu"]["ES0"], rel=0.01)
 
 
 @needs_shared
-def test_subdivided_and_decimated_copies():
+@pytest.mark.parametrize("name", ["subdivided", "decimated"])
+def test_subdivided_and_decimated_copies(name):
+    """Every FDP of a subdivided (105k vertices) and a half-decimated (13k) copy of ICT within
+    3 % of ES0 (the issue's target). Measured: largest 1.5 % and 2.7 %, medians 0.13 / 0.68 %."""
     import fast_simplification
     import trimesh
 
     mesh, base = labelled("ict")
-    variants = {
-        "subdivided": trimesh.remesh.subdivide(mesh.vertices, mesh.faces),
-        "decimated": fast_simplification.simplify(
-            mesh.vertices.astype(np.float32), mesh.faces.astype(np.int32), target_reduction=0.5),
-    }
-    for name, (v, f) in variants.items():
-        copy_mesh = copy.copy(mesh)
-        copy_mesh.vertices, copy_mesh.faces = np.asarray(v, float), np.asarray(f, np.int64)
-        copy_mesh.render_mesh = trimesh.Trimesh(copy_mesh.vertices, copy_mesh.faces,
-                                                process=False)
-        copy_mesh.render_to_file = np.arange(len(v))
-        copy_mesh.uv = copy_mesh.texture = None
-        errors = _landmark_errors(base, label_mesh(copy_mesh), lambda p: p)
-        assert np.median(errors) <= 3.0, name
+    if name == "subdivided":
+        v, f = trimesh.remesh.subdivide(mesh.vertices, mesh.faces)
+    else:
+        v, f = fast_simplification.simplify(mesh.vertices.astype(np.float32),
+                                            mesh.faces.astype(np.int32), target_reduction=0.5)
+    copy_mesh = copy.copy(mesh)
+    copy_mesh.vertices, copy_mesh.faces = np.asarray(v, float), np.asarray(f, np.int64)
+    copy_mesh.render_mesh = trimesh.Trimesh(copy_mesh.vertices, copy_mesh.faces, process=False)
+    copy_mesh.render_to_file = np.arange(len(v))
+    copy_mesh.uv = copy_mesh.texture = None
+    rig = label_mesh(copy_mesh)
+    assert set(rig["fdp"]) == set(base["fdp"])
+    errors = _fdp_errors(base, rig, lambda p: p)
+    assert max(errors.values()) <= 3.0, _worst(errors)
+    assert np.median(list(errors.values())) <= 1.0, _worst(errors)
 
 
 def test_labels_are_the_same_in_another_process():
