@@ -18,15 +18,17 @@ from dataclasses import dataclass, field
 from functools import cache
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from autofdp import __version__
 from autofdp.backproject import ViewHits, backproject, closest_to_ray, combine_views
 from autofdp.errors import MeshError
 from autofdp.fapu import FaceFrame, frame_from_axes, measure_fapu
 from autofdp.fdp_map import FdpEstimate, boundary_loops, landmark_rules
-from autofdp.head_points import head_points
+from autofdp.head_points import GEOMETRY_CONFIDENCE, head_points
 from autofdp.landmarks import FaceLandmarks, LandmarkDetector, landmark_confidence
 from autofdp.mesh_io import FaceMesh, axis_orientations
+from autofdp.mouth import tongue_points
 from autofdp.raycast import SurfaceCaster
 from autofdp.refine import (
     LEFT_LID,
@@ -36,7 +38,7 @@ from autofdp.refine import (
     refine_on_geometry,
     surfaces_behind_lips,
 )
-from autofdp.render import Camera, Renderer, framing_camera, look_at
+from autofdp.render import Camera, Renderer, framing_camera, look_at, vertex_normals
 from autofdp.resources import fdp_points, read_table
 from autofdp.scene import LabelScene
 
@@ -67,6 +69,9 @@ DEPTH_TOLERANCE = 0.35
 
 #: Minimum BlazeFace score to accept a face.
 MIN_FACE_SCORE = 0.5
+
+#: What a reviewer should know of a tongue point.
+TONGUE_NOTE = "tongue found from the shape behind the lips (no view sees it): check it"
 
 #: MediaPipe ids of the eye corners and mouth corners used to frontalise the camera.
 _RIGHT_EYE, _LEFT_EYE, _MOUTH = (33, 133), (362, 263), (61, 291)
@@ -632,10 +637,34 @@ def _map_fdps(
         e.point = frame.origin + e.point @ frame.axes
         estimates[i] = e
     inside = surfaces_behind_lips(scene, frame, estimates, es0)
+    tongue = _tongue(scene, frame, estimates, es0) if inside else ""
     for fdp in fdp_points():
         if fdp not in estimates and fdp not in missing:
-            missing[fdp] = missing_reason(fdp, inside)
+            missing[fdp] = missing_reason(fdp, inside, tongue)
     return estimates, missing
+
+
+def _tongue(scene: LabelScene, frame: FaceFrame, estimates: dict[str, FdpEstimate],
+            es0: float) -> str:
+    """Add the tongue points 6.1-6.4 from the geometry (in place); else why there are none."""
+    labels = scene.components
+    lips = {i: frame.to_face(e.point[None])[0] for i, e in estimates.items()
+            if i in ("2.2", "2.3", "8.1", "8.3", "8.4")}
+    vertex_ids = [estimates[i].vertex for i in estimates if estimates[i].vertex is not None]
+    _, nearest = cKDTree(scene.vertices[scene.used]).query(
+        np.stack([e.point for e in estimates.values()]))
+    skin = int(np.bincount(labels[np.concatenate([scene.used[nearest],
+                                                  np.asarray(vertex_ids, int)])]).argmax())
+    normals = vertex_normals(scene.vertices, scene.mesh.faces) @ frame.axes.T
+    found = tongue_points(frame.to_face(scene.vertices), scene.mesh.faces, labels, normals, skin,
+                          lips, es0)
+    if isinstance(found, str):
+        return found
+    for fdp, p in found.items():
+        estimates[fdp] = FdpEstimate(frame.origin + p @ frame.axes, GEOMETRY_CONFIDENCE,
+                                     "geometry", note=TONGUE_NOTE)
+    return ""
+
 
 
 def _rig(
@@ -655,8 +684,6 @@ def _rig(
     # a point the geometry put on a vertex (an opening's corner, a lip's side of the slit)
     # keeps that vertex, which may not be the nearest corner of the nearest triangle.
     vertex = mesh.faces[face, np.argmax(bary, axis=1)]
-    from scipy.spatial import cKDTree
-
     tree = cKDTree(scene.vertices[scene.used])
     distance, nearest = tree.query(working)
     exact = distance < 1e-7 * np.ptp(scene.vertices[scene.used], axis=0).max()

@@ -123,8 +123,12 @@ def surfaces_behind_lips(
     return count
 
 
-def missing_reason(fdp: str, surfaces_behind_lips: int) -> str:
+def missing_reason(fdp: str, surfaces_behind_lips: int, tongue: str = "") -> str:
+    """Why ``fdp`` is missing; ``tongue`` is what the tongue search found instead of a tongue."""
     part = "tongue" if fdp.startswith("6.") else "teeth"
+    if fdp.startswith("6.") and surfaces_behind_lips and tongue:
+        return (f"{tongue}; the mesh has surfaces behind the closed lips: place the tongue points "
+                "in `autofdp review` if one of them is a tongue")
     if fdp.startswith("6.") or fdp in ("9.8", "9.9", "9.10", "9.11"):
         if surfaces_behind_lips:
             return (f"{part} points are not labelled automatically: the mesh has surfaces behind "

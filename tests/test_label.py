@@ -20,7 +20,7 @@ import sys
 
 import numpy as np
 import pytest
-from conftest import FIXTURE_FACE, MESHES, corpus_path, labelled, needs_shared
+from conftest import CORPUS, FIXTURE_FACE, MESHES, corpus_path, labelled, needs_shared
 
 from autofdp.fapu import FaceFrame
 from autofdp.label import LabelOptions, label_mesh
@@ -252,6 +252,50 @@ def test_subdivided_and_decimated_copies(name):
     errors = _fdp_errors(base, rig, lambda p: p)
     assert max(errors.values()) <= 3.0, _worst(errors)
     assert np.median(list(errors.values())) <= 1.0, _worst(errors)
+
+
+def _group_vertices(obj_path, group: str) -> set[int]:
+    """0-based ids of the vertices the faces of an OBJ group use (file order)."""
+    ids, current = set(), None
+    with open(obj_path) as handle:
+        for line in handle:
+            if line.startswith("g "):
+                current = line.split()[1]
+            elif line.startswith("f ") and current == group:
+                ids.update(int(token.split("/")[0]) - 1 for token in line.split()[1:])
+    return ids
+
+
+TONGUE = ("6.1", "6.2", "6.3", "6.4")
+
+
+@needs_shared
+def test_tongue_points_where_a_tongue_is():
+    """ICT models gums and a tongue (its makers' topology table, ICT-FaceKit README: vertices
+    14062-17038 are the "gums and tongue"), MakeHuman a tongue (its OBJ's "helper-tongue"
+    group); Lee Perry-Smith's mouth is lined by a left and a right half-shell, and MediaPipe's
+    face has nothing behind the lips: no tongue points there, with the reason."""
+    mesh, ict = labelled("ict")
+    assert all(14062 <= ict["fdp"][i]["vertex"] <= 17038 for i in TONGUE)
+    body, rig = labelled("makehuman")
+    tongue = _group_vertices(CORPUS["makehuman"], "helper-tongue")
+    assert all(rig["fdp"][i]["vertex"] in tongue for i in TONGUE)
+    for r in (ict, rig):
+        frame = FaceFrame.from_dict(r["frame"])
+        es0 = r["fapu"]["ES0"]
+        p = {i: frame.to_face(np.asarray(r["fdp"][i]["position"])[None])[0] / es0
+             for i in (*TONGUE, "2.2", "2.3")}
+        lip_y = 0.5 * (p["2.2"][1] + p["2.3"][1])
+        assert abs(p["6.1"][0]) < 0.05 and abs(p["6.2"][0]) < 0.05  # on the midline
+        assert p["6.1"][2] > p["6.2"][2] + 0.25  # the tip in front of the body
+        assert p["6.1"][2] < p["2.3"][2]  # behind the lips
+        assert p["6.3"][0] > 0.1 and p["6.4"][0] < -0.1  # left and right borders
+        assert abs(p["6.1"][1] - lip_y) < 0.25  # the tip about level with the lips
+        assert "check it" in r["fdp"]["6.1"]["note"]
+    _, lps = labelled("lps")
+    assert "no tongue found" in lps["missing"]["6.1"]
+    _, canonical = labelled("canonical")
+    assert canonical["missing"]["6.1"] == "the mesh has no tongue (nothing behind the lips)"
 
 
 def test_labels_are_the_same_in_another_process():
