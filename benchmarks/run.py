@@ -51,6 +51,16 @@ def labelling() -> tuple[dict[str, float], dict]:
         figures[f"label_{name}_s"] = min(times)
         figures[f"label_{name}_vertices"] = len(mesh.vertices)
         keep[name] = (mesh, rig)
+    if "ict" in keep:
+        # --auto-orient: the 24 axis orientations, then the turns that square the face up.
+        from autofdp.label import LabelOptions
+
+        times = []
+        for _ in range(2):
+            t0 = time.perf_counter()
+            label_mesh(keep["ict"][0], LabelOptions(auto_orient=True))
+            times.append(time.perf_counter() - t0)
+        figures["label_ict_auto_orient_s"] = min(times)
     return figures, keep
 
 
