@@ -25,6 +25,7 @@ from autofdp.backproject import ViewHits, backproject, closest_to_ray, combine_v
 from autofdp.errors import MeshError
 from autofdp.fapu import FaceFrame, frame_from_axes, measure_fapu
 from autofdp.fdp_map import FdpEstimate, boundary_loops, landmark_rules
+from autofdp.geodesic import weld_map
 from autofdp.head_points import GEOMETRY_CONFIDENCE, head_points
 from autofdp.landmarks import FaceLandmarks, LandmarkDetector, landmark_confidence
 from autofdp.mesh_io import FaceMesh, axis_orientations
@@ -617,9 +618,13 @@ def _map_fdps(
     es0 = float((estimates["3.5"].point - estimates["3.6"].point) @ axes[0])
     refine_on_geometry(scene, estimates, frame, es0)
     face_v = frame.to_face(scene.vertices[scene.used])
+    # Open borders of the surface, on the mesh welded where it is split along UV seams (a
+    # glTF scan's seam runs over the crown, which then looked like the edge of a face mask).
+    rep = weld_map(scene.vertices)
     rim = np.zeros(len(scene.vertices), bool)
-    for loop in boundary_loops(scene.mesh.faces):
+    for loop in boundary_loops(rep[scene.mesh.faces]):
         rim[loop] = True
+    rim = rim[rep]
     rim_face = rim[scene.mesh.faces].any(axis=1)
 
     def cast(origins: np.ndarray, direction: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

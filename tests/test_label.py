@@ -150,6 +150,9 @@ def test_lee_perry_smith_closed_eyes():
         assert "shut" in rig["fdp"][pupil]["note"]
         assert rig["fdp"][pupil]["confidence"] < 0.6
     assert any("IRISD0 estimated" in n for n in rig["labelling"]["notes"])
+    # The scan is a whole, closed head; the glTF file splits its vertices along UV seams (one
+    # runs over the crown), which are not open borders: the skull points are there.
+    assert {"11.4", "11.6"} <= set(rig["fdp"]), rig["missing"].get("11.4")
 
 
 @needs_shared
