@@ -287,8 +287,8 @@ def refine_jaw_corner(side_hits: np.ndarray, point: np.ndarray, side: float, es0
     The detector puts the jaw corners on the face's outline in the image; back-projected, a
     point on the outline lands anywhere along the side of the jaw, which the view grazes
     (15-25 % of ES0 apart between a mesh and its moved copy). The side of the jaw at that
-    height is nearly a wall facing sideways: take the middle of its outermost part, which
-    a small turn of the frame hardly moves.
+    height is nearly a wall facing sideways: take the middle of its outermost part, weighted
+    by how near each sample is to the outermost, which a small turn of the frame hardly moves.
 
     Parameters
     ----------
@@ -324,7 +324,9 @@ def refine_jaw_corner(side_hits: np.ndarray, point: np.ndarray, side: float, es0
         lo -= 1
     while hi < len(out) - 1 and wall[hi + 1]:
         hi += 1
-    return float(side_hits[lo : hi + 1, 2].mean())
+    # Weighted by how near the outermost each sample is (no hard cut at the stretch's ends).
+    weight = np.exp(-(((out[top] - out[lo : hi + 1]) / (0.02 * es0)) ** 2))
+    return float(weight @ side_hits[lo : hi + 1, 2] / weight.sum())
 
 
 def refine_subnasale(

@@ -489,7 +489,8 @@ def _label_from_camera(
     frontal_seen = False
     for k, cam in enumerate(_views_around(camera, center, options.views)):
         image = scene.render(cam)
-        lm = detector.detect(image)
+        # The frontal view starts the consensus and alone places the face's outline.
+        lm = detector.detect(image, augment=k == 0)
         if not lm:
             continue
         frontal_seen |= k == 0 and tuple(options.views[0]) == (0, 0)

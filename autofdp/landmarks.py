@@ -69,6 +69,11 @@ _MODELS = {
     ),
 }
 
+#: Shifted and scaled copies of the landmark crop averaged by ``detect(augment=True)``:
+#: (dx, dy) in crop sides, scale.
+AUGMENT_CROPS = ((0.02, 0, 1), (-0.02, 0, 1), (0, 0.02, 1), (0, -0.02, 1), (0.014, 0.014, 1.04),
+                 (-0.014, -0.014, 1.04), (0.014, -0.014, 0.96), (-0.014, 0.014, 0.96))
+
 # BlazeFace short range (mediapipe/modules/face_detection/face_detection_short_range.pbtxt).
 _DET_SIZE = 128
 _DET_STRIDES = (8, 16, 16, 16)
@@ -440,13 +445,18 @@ class LandmarkDetector:
         return xy, z, _apply(affine, contour[:, :2]), roi.side
 
     # ---------------------------------------------------------------- public
-    def detect(self, image: np.ndarray) -> FaceLandmarks:
+    def detect(self, image: np.ndarray, augment: bool = False) -> FaceLandmarks:
         """Detect the most confident face and its 478 landmarks.
 
         Parameters
         ----------
         image : (h, w, 3) uint8
             RGB image (not BGR).
+        augment : bool
+            Average the face-mesh model over the crop and eight shifted or scaled copies of
+            it (:data:`AUGMENT_CROPS`): points the face does not pin down (the outline of a
+            bald head) then move less with small changes of the picture; 9 times the cost of
+            the landmark pass.
 
         Returns
         -------
@@ -480,6 +490,16 @@ class LandmarkDetector:
         # second pass on the tracking ROI: landmarks' box x 1.5, rotated by the 33 -> 263 line
         roi2 = _roi_from_points(xy, xy[33], xy[263], _MESH_ROI_SCALE)
         xy2, z2, presence2 = self._run_mesh(image, roi2)
+        if augment and presence2 >= self.presence_threshold:
+            runs = [(xy2, z2, presence2)]
+            for dx, dy, scale in AUGMENT_CROPS:
+                shifted = _Roi(roi2.centre + np.array([dx, dy]) * roi2.side, roi2.side * scale,
+                               roi2.angle)
+                runs.append(self._run_mesh(image, shifted))
+            runs = [r for r in runs if r[2] >= self.presence_threshold]
+            xy2 = np.mean([r[0] for r in runs], axis=0)
+            z2 = np.mean([r[1] for r in runs], axis=0)
+            presence2 = float(np.mean([r[2] for r in runs]))
         if presence2 >= self.presence_threshold:
             xy, z, presence = xy2, z2, presence2
         else:
