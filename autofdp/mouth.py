@@ -9,9 +9,13 @@ is what faces up and keeps clear of the teeth. Lee Perry-Smith's mouth is lined 
 a right half-shell, neither of which spans the midline: no tongue.
 
 The points (``../shared/reference/fdp_tongue.png``): 6.1 the tip, the front-most point of the
-dorsum on the midline; 6.2 the middle of the tongue body, on the midline 0.4 ES0 (about 25 mm,
-half the oral tongue) behind the tip; 6.3/6.4 its left/right borders, the dorsum's widest
-points around 6.2.
+tongue near the midline, a short way along the surface from where its top ends; 6.2 the
+middle of the tongue body, on the top 0.4 ES0 (about 25 mm, half the oral tongue) behind the
+tip; 6.3/6.4 its left/right borders, where the top ends sideways from 6.2. Rays cast down onto
+the top's own triangles place them, so they move smoothly with the mesh.
+
+Checked against the makers' own labels: on ICT the four points lie in its "gums and tongue"
+vertices, on MakeHuman in its ``helper-tongue`` group (``tests/test_label.py``).
 """
 
 from __future__ import annotations
