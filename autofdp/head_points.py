@@ -133,7 +133,9 @@ def head_points(
         # The crown is flat and the back of the head nearly upright, so their extreme vertices
         # slide about with the slightest turn of the frame: take the surface where a ray meets
         # them instead, straight down the middle of the head and straight forward at eye level.
-        middle_z = 0.5 * (v[midline, 2].max() + v[midline, 2].min())
+        # The middle of the head (the midline above the nose), not of a whole body's midline.
+        head = midline & (v[:, 1] > -0.6 * es0)
+        middle_z = 0.5 * (v[head, 2].max() + v[head, 2].min())
         top, _ = cast(np.array([[0.0, v[:, 1].max() + es0, middle_z]]), np.array([0.0, -1.0, 0.0]))
         back, _ = cast(np.array([[0.0, 0.0, v[:, 2].min() - es0]]), np.array([0.0, 0.0, 1.0]))
         for fdp, point in (("11.4", top[0]), ("11.6", back[0])):
