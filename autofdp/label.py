@@ -34,6 +34,7 @@ from autofdp.raycast import SurfaceCaster
 from autofdp.refine import (
     LEFT_LID,
     RIGHT_LID,
+    cast_in_face_frame,
     covered_eyes,
     missing_reason,
     refine_on_geometry,
@@ -629,12 +630,8 @@ def _map_fdps(
     rim_face = rim[scene.mesh.faces].any(axis=1)
 
     def cast(origins: np.ndarray, direction: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        world = frame.origin + origins @ frame.axes
-        directions = np.ascontiguousarray(np.broadcast_to(direction @ frame.axes, world.shape))
-        hits = scene.caster.cast(world, directions)
-        points = np.full(origins.shape, np.nan)
-        points[hits.hit] = frame.to_face(hits.point[hits.hit])
-        return points, hits.hit & rim_face[np.maximum(hits.face, 0)]
+        points, face = cast_in_face_frame(scene, frame, origins, direction)
+        return points, (face >= 0) & rim_face[np.maximum(face, 0)]
 
     head, missing = head_points(face_v, rim[scene.used], {i: frame.to_face(e.point[None])[0]
                                                           for i, e in estimates.items()}, es0,
@@ -656,11 +653,7 @@ def _tongue(scene: LabelScene, frame: FaceFrame, estimates: dict[str, FdpEstimat
     labels = scene.components
     lips = {i: frame.to_face(e.point[None])[0] for i, e in estimates.items()
             if i in ("2.2", "2.3", "8.1", "8.3", "8.4")}
-    vertex_ids = [estimates[i].vertex for i in estimates if estimates[i].vertex is not None]
-    _, nearest = cKDTree(scene.vertices[scene.used]).query(
-        np.stack([e.point for e in estimates.values()]))
-    skin = int(np.bincount(labels[np.concatenate([scene.used[nearest],
-                                                  np.asarray(vertex_ids, int)])]).argmax())
+    skin = scene.skin_part(np.stack([e.point for e in estimates.values()]))
     normals = vertex_normals(scene.vertices, scene.mesh.faces) @ frame.axes.T
     found = tongue_points(frame.to_face(scene.vertices), scene.mesh.faces, labels, normals, skin,
                           lips, es0)

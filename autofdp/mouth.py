@@ -25,6 +25,7 @@ import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
+from autofdp.geodesic import mesh_edges
 from autofdp.raycast import SurfaceCaster
 
 #: A tongue's dorsum runs at least this far back along the midline (ES0).
@@ -146,7 +147,7 @@ def _within(start: int, allowed: np.ndarray, faces: np.ndarray, v: np.ndarray,
     """Vertices of ``allowed (n,) bool`` within ``limit`` of ``start`` along its edges."""
     from scipy.sparse.csgraph import dijkstra
 
-    edges = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
+    edges, _ = mesh_edges(faces, len(v))
     edges = edges[allowed[edges[:, 0]] & allowed[edges[:, 1]]]
     length = np.linalg.norm(v[edges[:, 0]] - v[edges[:, 1]], axis=1)
     graph = sp.csr_matrix((length, (edges[:, 0], edges[:, 1])), shape=(len(v),) * 2)
@@ -228,7 +229,7 @@ def _patches(ids: np.ndarray, faces: np.ndarray, n: int) -> list[np.ndarray]:
         return []
     mask = np.zeros(n, bool)
     mask[ids] = True
-    edges = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
+    edges, _ = mesh_edges(faces, n)
     edges = edges[mask[edges[:, 0]] & mask[edges[:, 1]]]
     graph = sp.coo_matrix((np.ones(len(edges)), (edges[:, 0], edges[:, 1])), shape=(n, n))
     _, part = connected_components(graph, directed=False)

@@ -193,32 +193,41 @@ def refine_on_geometry(
 def _skin_distance(
     scene: LabelScene, estimates: dict[str, FdpEstimate], loops: list[np.ndarray]
 ) -> list[float]:
-    """Per boundary loop, the mean distance of its vertices from the skin (mesh units).
-
-    The skin is the connected part nearest most of the feature points.
-    """
+    """Per boundary loop, the mean distance of its vertices from the skin (mesh units)."""
     from scipy.spatial import cKDTree
 
+    skin = scene.skin_part(np.stack([e.point for e in estimates.values()]))
     used = scene.used
-    _, nearest = cKDTree(scene.vertices[used]).query(np.stack([e.point for e in
-                                                               estimates.values()]))
-    labels = scene.components
-    skin = used[labels[used] == np.bincount(labels[used[nearest]]).argmax()]
-    tree = cKDTree(scene.vertices[skin])
+    tree = cKDTree(scene.vertices[used[scene.components[used] == skin]])
     return [float(tree.query(scene.vertices[loop])[0].mean()) for loop in loops]
+
+
+def cast_in_face_frame(
+    scene: LabelScene, frame: FaceFrame, origins: np.ndarray, direction: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Rays from ``origins (n, 3)`` along ``direction (3,)``, all in the face frame.
+
+    Returns
+    -------
+    points : (n, 3) float
+        First surface points in the face frame; nan where a ray meets nothing.
+    face : (n,) int
+        Their triangles; -1 where a ray meets nothing.
+    """
+    world = frame.origin + np.asarray(origins, float) @ frame.axes
+    directions = np.ascontiguousarray(np.broadcast_to(direction @ frame.axes, world.shape))
+    hits = scene.caster.cast(world, directions)
+    points = np.full(world.shape, np.nan)
+    points[hits.hit] = frame.to_face(hits.point[hits.hit])
+    return points, hits.face
 
 
 def _cast_face(
     scene: LabelScene, frame: FaceFrame, origins: np.ndarray, direction: np.ndarray
 ) -> np.ndarray:
-    """First surface points ``(k, 3)`` of rays from ``origins (n, 3)`` along ``direction (3,)``.
-
-    All in the face frame; rays that meet nothing are left out.
-    """
-    world = frame.origin + origins @ frame.axes
-    directions = np.ascontiguousarray(np.broadcast_to(direction @ frame.axes, world.shape))
-    hits = scene.caster.cast(world, directions)
-    return frame.to_face(hits.point[hits.hit])
+    """The hits ``(k, 3)`` of :func:`cast_in_face_frame`, rays that meet nothing left out."""
+    points, face = cast_in_face_frame(scene, frame, origins, direction)
+    return points[face >= 0]
 
 
 def _midline_profile(
@@ -227,10 +236,7 @@ def _midline_profile(
     """The midline profile between two heights as the front sees it: ``(k, 3)``, face frame."""
     y = np.linspace(y_low, y_high, samples)
     local = np.stack([np.zeros(samples), y, np.full(samples, 4.0 * es0)], axis=1)
-    origins = frame.origin + local @ frame.axes
-    directions = np.broadcast_to(-frame.axes[2], origins.shape)
-    hits = scene.caster.cast(origins, np.ascontiguousarray(directions))
-    return frame.to_face(hits.point[hits.hit])
+    return _cast_face(scene, frame, local, np.array([0.0, 0.0, -1.0]))
 
 
 def _lip_contact(
@@ -240,16 +246,15 @@ def _lip_contact(
     face_fdp: dict[str, np.ndarray],
     frame: FaceFrame,
     es0: float,
-) -> None:
-    """Inner-lip points 2.2-2.5 from where the lips touch, when the lips are separate.
+) -> bool:
+    """Inner-lip points 2.2-2.9 from where the lips touch, when the lips are separate.
 
     Returns False (changing nothing) when the lips are joined by triangles.
     """
     seeds = [int(np.argmin(np.linalg.norm(face_v - face_fdp[i], axis=1))) for i in ("8.1", "8.2")]
-    contact = lip_contact(face_v, scene.mesh.faces, seeds[0], seeds[1], es0)
-    if contact is None:
+    slit = lip_contact(face_v, scene.mesh.faces, seeds[0], seeds[1], es0)
+    if slit is None:
         return False
-    slit = contact
     upper, lower = face_v[slit.upper], slit.lower_point
 
     def front_at(x: float) -> tuple[np.ndarray, np.ndarray, int]:

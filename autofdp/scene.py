@@ -44,6 +44,20 @@ class LabelScene:
                                         shape=(n, n))
         return connected_components(graph, directed=False)[1]
 
+    @cached_property
+    def _used_tree(self):
+        from scipy.spatial import cKDTree
+
+        return cKDTree(self.vertices[self.used])
+
+    def skin_part(self, points: np.ndarray) -> int:
+        """The connected part (:attr:`components`) nearest most of ``points (k, 3)``: the skin.
+
+        Eyeballs, teeth, eyelash strips and eye-occlusion films are parts of their own.
+        """
+        _, nearest = self._used_tree.query(np.asarray(points, float).reshape(-1, 3))
+        return int(np.bincount(self.components[self.used[nearest]]).argmax())
+
     def render(self, camera: Camera) -> np.ndarray:
         """The oriented mesh seen by ``camera``: ``(h, w, 3) uint8``."""
         return self.renderer.draw(self.vertices, camera)
