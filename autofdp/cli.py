@@ -1,7 +1,9 @@
 """The ``autofdp`` command line: a thin layer over the library.
 
 Every subcommand catches the library's base error once, prints ``autofdp: Type: message`` on
-one line and exits with status 2; progress goes to stderr unless ``--quiet``.
+one line and exits with status 2; anything else is a bug, printed as one ``autofdp: internal
+error`` line with exit status 3 (``--debug`` adds the traceback). Progress goes to stderr unless
+``--quiet``.
 """
 
 from __future__ import annotations
@@ -11,6 +13,7 @@ import json
 import logging
 import sys
 import time
+import traceback
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -136,9 +139,15 @@ def build_parser() -> argparse.ArgumentParser:
         description="Make any 3D face mesh animatable with MPEG-4 facial animation.",
     )
     parser.add_argument("--version", action="version", version=f"autofdp {__version__}")
+    parser.add_argument("--debug", action="store_true",
+                        help="print the traceback of an internal error")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    # --debug is accepted after the subcommand too; SUPPRESS keeps it from resetting the top flag.
+    common = argparse.ArgumentParser(add_help=False)
+    common.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
+                        help="print the traceback of an internal error")
 
-    p = sub.add_parser("label", help="label the MPEG-4 feature points of a mesh")
+    p = sub.add_parser("label", parents=[common], help="label the MPEG-4 feature points of a mesh")
     p.add_argument("mesh", help="OBJ, PLY, STL, OFF, GLB or GLTF file")
     p.add_argument("-o", "--output", help="rig file to write (default MESH.rig.json)")
     _add_mesh_options(p)
@@ -154,13 +163,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("-q", "--quiet", action="store_true", help="no progress output")
     p.set_defaults(func=label_command)
 
-    p = sub.add_parser("review", help="check and correct the labels in a window")
+    p = sub.add_parser("review", parents=[common], help="check and correct the labels in a window")
     p.add_argument("mesh")
     p.add_argument("rig")
     _add_mesh_options(p)
     p.set_defaults(func=review_command)
 
-    p = sub.add_parser("animate", help="play a FAP file on a labelled mesh")
+    p = sub.add_parser("animate", parents=[common], help="play a FAP file on a labelled mesh")
     p.add_argument("mesh")
     p.add_argument("rig")
     p.add_argument("fap", help="MPEG-4 .fap text file")
@@ -178,12 +187,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("-q", "--quiet", action="store_true")
     p.set_defaults(func=animate_command)
 
-    p = sub.add_parser("fap-info", help="describe a FAP file")
+    p = sub.add_parser("fap-info", parents=[common], help="describe a FAP file")
     p.add_argument("fap")
     p.add_argument("--json", action="store_true", help="print JSON")
     p.set_defaults(func=fap_info_command)
 
-    p = sub.add_parser("demo", help="label the bundled face and animate it")
+    p = sub.add_parser("demo", parents=[common], help="label the bundled face and animate it")
     p.add_argument("-o", "--output", default="demo_out", help="output folder (default demo_out)")
     p.add_argument("-q", "--quiet", action="store_true")
     p.set_defaults(func=demo_command)
@@ -214,6 +223,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("autofdp: interrupted", file=sys.stderr)
         return 130
+    except Exception as exc:  # a bug: one line, not a traceback, unless asked for
+        if args.debug:
+            traceback.print_exc()
+        message = str(exc).strip().splitlines()[0] if str(exc).strip() else "(no message)"
+        print(f"autofdp: internal error: {type(exc).__name__}: {message} "
+              "(run again with --debug for the traceback)", file=sys.stderr)
+        return 3
 
 
 if __name__ == "__main__":

@@ -32,6 +32,7 @@ import cv2
 import numpy as np
 
 from autofdp.resources import model_path
+from autofdp.tflite import load_tflite
 
 logger = logging.getLogger(__name__)
 
@@ -67,6 +68,13 @@ _MODELS = {
         "iris_landmark.tflite",
         "d1744d2a09c25f501d39eba4faff47e53ecca8852c5ce19bce8eeac39357521f",
     ),
+}
+
+#: Per model: the NCHW input shape and each output read below with its number of values.
+_MODEL_IO = {
+    "detector": ((1, 3, 128, 128), {"classificators": 896, "regressors": 896 * 16}),
+    "mesh": ((1, 3, 192, 192), {"conv2d_21": 468 * 3, "conv2d_31": 1}),
+    "iris": ((1, 3, 64, 64), {"output_eyes_contours_and_brows": 71 * 3, "output_iris": 5 * 3}),
 }
 
 #: Shifted and scaled copies of the landmark crop averaged by ``detect(augment=True)``:
@@ -336,11 +344,10 @@ class LandmarkDetector:
     ) -> None:
         self.detection_threshold = float(detection_threshold)
         self.presence_threshold = float(presence_threshold)
-        # The classic engine: OpenCV 5's new engine only returns the last output of these graphs.
-        engine = cv2.dnn.ENGINE_CLASSIC
-        self._det = cv2.dnn.readNetFromTFLite(str(model_path(*_MODELS["detector"])), engine)
-        self._mesh = cv2.dnn.readNetFromTFLite(str(model_path(*_MODELS["mesh"])), engine)
-        self._iris = cv2.dnn.readNetFromTFLite(str(model_path(*_MODELS["iris"])), engine)
+        self._det, self.engine = load_tflite(model_path(*_MODELS["detector"]),
+                                             *_MODEL_IO["detector"])
+        self._mesh, _ = load_tflite(model_path(*_MODELS["mesh"]), *_MODEL_IO["mesh"])
+        self._iris, _ = load_tflite(model_path(*_MODELS["iris"]), *_MODEL_IO["iris"])
         self._anchors = _ssd_anchors()
 
     # ---------------------------------------------------------------- detection

@@ -14,6 +14,7 @@ import numpy as np
 from autofdp.errors import AutofdpError, RigError
 from autofdp.label import LabelOptions, label_mesh
 from autofdp.mesh_io import FaceMesh, load_mesh
+from autofdp.resources import data_path
 from autofdp.rig import check_mesh_matches, read_rig, write_rig
 
 Report = Callable[[str], None]
@@ -137,10 +138,9 @@ def _counter(report: Report, what: str) -> Callable[[int, int], None]:
     return progress
 
 
-#: The bundled default face (built by fixtures/build_face.py) and demo FAP clip.
-REPO = Path(__file__).resolve().parents[1]
-DEFAULT_FACE = REPO / "fixtures" / "astronaut_face.obj"
-DEMO_FAP = REPO / "fixtures" / "demo_talk.fap"
+#: The bundled default face (built by fixtures/build_face.py) and demo FAP clip, package data.
+DEFAULT_FACE = data_path("demo/astronaut_face.obj")
+DEMO_FAP = data_path("demo/demo_talk.fap")
 #: The paper's joy and three more archetypes, shown in turn by the demo.
 DEMO_EXPRESSIONS = ["joy", "anger", "sadness", "surprise"]
 

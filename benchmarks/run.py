@@ -28,7 +28,7 @@ CORPUS = {
     "canonical": SHARED / "mediapipe_canonical" / "canonical_face_model.obj",
     "lee_perry_smith": SHARED / "lee_perry_smith" / "LeePerrySmith.glb",
     "makehuman": SHARED / "makehuman_base" / "base.obj",
-    "fixture": HERE.parent / "fixtures" / "astronaut_face.obj",
+    "fixture": HERE.parent / "autofdp" / "data" / "demo" / "astronaut_face.obj",
 }
 
 

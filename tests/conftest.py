@@ -18,7 +18,7 @@ REPO = Path(__file__).resolve().parents[1]
 SHARED = REPO.parent / "shared"
 MESHES = SHARED / "corpus" / "meshes"
 FAPS = SHARED / "corpus" / "fap"
-FIXTURE_FACE = REPO / "fixtures" / "astronaut_face.obj"
+FIXTURE_FACE = REPO / "autofdp" / "data" / "demo" / "astronaut_face.obj"
 
 CORPUS = {
     "ict": MESHES / "ict_facekit" / "generic_neutral_mesh.obj",

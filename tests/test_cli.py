@@ -109,7 +109,7 @@ def test_animate_bad_inputs(tmp_path, capsys):
     assert code == 2 and "bad.fap:2" in line
     not_rig = tmp_path / "rig.json"
     not_rig.write_text("{not json")
-    good_fap = Path(__file__).resolve().parents[1] / "fixtures" / "demo_talk.fap"
+    good_fap = Path(__file__).resolve().parents[1] / "autofdp" / "data" / "demo" / "demo_talk.fap"
     code = main(["animate", str(FIXTURE_FACE), str(not_rig), str(good_fap),
                  "-o", str(tmp_path / "o.mp4")])
     line = _one_error_line(capsys.readouterr().err)
@@ -154,3 +154,25 @@ def test_label_z_up_mesh_with_up_and_front(tmp_path):
                              - np.asarray(e["position"])) for k, e in y["fdp"].items()]
     # The same renders up to float rounding: the same points (1 % of ES0 is ~0.06 units).
     assert np.median(errors) < 0.01 * y["fapu"]["ES0"]
+
+
+def _raise_internal(*_args, **_kwargs):
+    raise ZeroDivisionError("float division by zero\nsecond line of the message")
+
+
+@pytest.mark.parametrize("debug_first", [False, True])
+def test_an_unforeseen_exception_is_one_line_and_exit_3(tmp_path, monkeypatch, capsys,
+                                                         debug_first):
+    # A bug in the library (not an AutofdpError) must not reach the user as a traceback.
+    import autofdp.pipeline
+
+    monkeypatch.setattr(autofdp.pipeline, "label_to_files", _raise_internal)
+    label = ["label", str(FIXTURE_FACE), "-o", str(tmp_path / "face.rig.json")]
+    assert main(label) == 3
+    line = _one_error_line(capsys.readouterr().err)
+    assert line == ("autofdp: internal error: ZeroDivisionError: float division by zero "
+                    "(run again with --debug for the traceback)")
+    assert main(["--debug", *label] if debug_first else [*label, "--debug"]) == 3
+    err = capsys.readouterr().err
+    assert "Traceback (most recent call last)" in err and "_raise_internal" in err
+    assert err.strip().splitlines()[-1].startswith("autofdp: internal error: ZeroDivisionError")

@@ -328,8 +328,9 @@ def test_project_fixture_labels():
     _check_layout(rig)
     assert len(rig["fdp"]) >= 60
     assert all(0 <= e["vertex"] < len(mesh.vertices) for e in rig["fdp"].values())
-    # The fixture's vertices 0-467 are the landmarks detected on the photo (fixtures/README.md):
-    # labelling its render must find them again, within a few percent of ES0.
+    # The demo face's vertices 0-467 are the landmarks detected on the photo
+    # (autofdp/data/demo/README.md): labelling its render must find them again, within a few
+    # percent of ES0.
     es0 = rig["fapu"]["ES0"]
     for fdp, (landmark,) in CANONICAL_PAIRS.items():
         if fdp in ("9.3", "9.15", "2.1", "2.4", "2.5"):

@@ -4,8 +4,8 @@ Ground truths:
 * the MediaPipe canonical mesh (``../shared``), whose vertex i IS landmark i, rendered with a
   known perspective camera: the detected landmarks are compared with the projected vertices;
 * its iris variant's iris disks (vertices 468-477), drawn dark, for the pupils;
-* the project's fixture ``fixtures/astronaut_face.obj`` (vertex i < 468 is landmark i as detected
-  on the photo it was built from), rendered frontally and turned;
+* the project's demo face ``autofdp/data/demo/astronaut_face.obj`` (vertex i < 468 is landmark i
+  as detected on the photo it was built from), rendered frontally and turned;
 * exact image transformations of the astronaut photo (rotation, scaling, padding), under which
   the landmarks must move with the image.
 """
@@ -30,7 +30,7 @@ from autofdp.landmarks import (
 ROOT = Path(__file__).resolve().parents[1]
 SHARED = ROOT.parent / "shared"
 CANONICAL = SHARED / "corpus" / "meshes" / "mediapipe_canonical"
-FIXTURE = ROOT / "fixtures" / "astronaut_face.obj"
+FIXTURE = ROOT / "autofdp" / "data" / "demo" / "astronaut_face.obj"
 
 needs_shared = pytest.mark.skipif(not CANONICAL.is_dir(), reason="../shared corpus not present")
 

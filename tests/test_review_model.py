@@ -1,9 +1,10 @@
 """Tests for autofdp.review_model: a session of edits, undo/redo, save, reload, --keep-manual.
 
-The rig is a ground-truth rig of the project's own fixture face (vertex i < 468 of
-``fixtures/astronaut_face.obj`` is MediaPipe landmark i, so ``autofdp/data/fdp_landmarks.csv``
-gives the FDPs exactly) with real regions and FaceDefTables from :mod:`autofdp.regions`; it does
-not depend on the landmark detector. tests/test_review_window.py uses the same helper.
+The rig is a ground-truth rig of the project's own demo face (vertex i < 468 of
+``autofdp/data/demo/astronaut_face.obj`` is MediaPipe landmark i, so
+``autofdp/data/fdp_landmarks.csv`` gives the FDPs exactly) with real regions and FaceDefTables
+from :mod:`autofdp.regions`; it does not depend on the landmark detector.
+tests/test_review_window.py uses the same helper.
 """
 
 from __future__ import annotations
@@ -24,7 +25,7 @@ from autofdp.resources import fap_table, fdp_points, read_table
 from autofdp.review_model import LOW_CONFIDENCE, ReviewModel, fapu_value, fdp_sort_key
 from autofdp.rig import dumps_rig, read_rig
 
-FIXTURE = Path(__file__).resolve().parents[1] / "fixtures" / "astronaut_face.obj"
+FIXTURE = Path(__file__).resolve().parents[1] / "autofdp" / "data" / "demo" / "astronaut_face.obj"
 #: Labelled with a low confidence (red), a middling one (amber); left missing (placeable).
 LOW, AMBER, MISSING = "3.1", "2.10", "4.6"
 

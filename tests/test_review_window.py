@@ -43,7 +43,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from test_review_model import MISSING, write_fixture_rig  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
-FIXTURE = ROOT / "fixtures" / "astronaut_face.obj"
+FIXTURE = ROOT / "autofdp" / "data" / "demo" / "astronaut_face.obj"
 WINDOW_TIMEOUT = 60.0
 
 
