@@ -4,9 +4,9 @@
 #   ./install.sh          the library and the autofdp command, in .venv/
 #   ./install.sh --test   also the test tools (pytest, ruff, ...; Xvfb, xdotool, ffprobe)
 #
-# 1. apt: the shared libraries the wheels load (EGL/Mesa for headless rendering, libusb and
-#    libgomp for Open3D, X11 client libraries OpenCV and Open3D link to) and, where the Python
-#    has no working venv module (Debian's own python3), python3.X-venv.
+# 1. apt: the shared libraries the wheels load (EGL/Mesa for headless rendering; libusb and X11
+#    for Open3D, whose review window also dlopens the X11 extensions GLFW uses) and, where the
+#    Python has no working venv module (Debian's own python3), python3.X-venv.
 # 2. A virtual environment .venv/ made with $PYTHON (default: the python3 on PATH; any
 #    CPython >= 3.11: Debian's, pyenv's, conda's, or one inside an active venv). Debian's own
 #    python3 refuses pip outside a venv (PEP 668); the venv is also what keeps the versions below.
@@ -39,9 +39,11 @@ py_version=$("$python" -c 'import sys; print("%d.%d" % sys.version_info[:2])')
 "$python" -c 'import sys; sys.exit(sys.version_info < (3, 11))' \
   || die "$python is Python $py_version; autofdp needs 3.11 or newer (set PYTHON=...)"
 
-# Runtime libraries of the wheels (ldd of open3d, cv2, PyOpenGL's EGL, imageio-ffmpeg's ffmpeg).
-apt_packages=(libegl1 libegl-mesa0 libgl1 libgl1-mesa-dri libglu1-mesa libgomp1 libusb-1.0-0
-              libx11-6 libxext6 libxrender1 libxfixes3 libxi6 libxxf86vm1 libsm6 libice6)
+# What the wheels load on a bare Debian 12: ldd of every compiled module (open3d, cv2; numpy,
+# scipy and imageio-ffmpeg's ffmpeg bring their own), the EGL driver PyOpenGL opens, and the X11
+# libraries Open3D's GLFW dlopens for the review window.
+apt_packages=(libegl1 libegl-mesa0 libgl1 libgl1-mesa-dri libusb-1.0-0 libx11-6 libx11-xcb1
+              libxcursor1 libxext6 libxi6 libxinerama1 libxrandr2 libxrender1 libxxf86vm1)
 (( test_tools )) && apt_packages+=(xvfb xdotool ffmpeg x11-utils)
 if [[ ! -x "$venv/bin/python" ]] && ! "$python" -c 'import ensurepip, venv' 2>/dev/null; then
   apt_packages+=("python$py_version-venv")  # Debian splits venv and ensurepip out of python3
