@@ -23,7 +23,8 @@ from animate.objseq import frame_name, write_obj_sequence
 from animate.sheet import choose_frames, compose_sheet, frame_label, write_sheet
 from animate.video import check_size, face_camera, write_mp4
 from autofdp.errors import OutputError, RigError
-from autofdp.output import staged_dir
+from autofdp.mesh_io import input_files
+from autofdp.output import StagedOutputs, check_output_paths, staged_dir
 
 logger = logging.getLogger(__name__)
 
@@ -44,30 +45,6 @@ def stream_values(stream) -> np.ndarray:
 
         return np.asarray(expand_highlevel(stream), np.float64)
     return np.asarray(stream.values, np.float64)
-
-
-def check_outputs(**paths: str | os.PathLike[str] | None) -> None:
-    """Fail before any work when an output's folder is missing or a path is the wrong kind.
-
-    Raises
-    ------
-    OutputError
-        Naming the option and the path.
-    """
-    for option, path in paths.items():
-        if path is None:
-            continue
-        path = Path(path)
-        parent = path.parent if str(path.parent) else Path(".")
-        wants_dir = option in ("frames_dir", "obj_dir")
-        if not parent.is_dir():
-            raise OutputError(f"{option} {path}: folder {parent} does not exist; create it first")
-        if not os.access(parent, os.W_OK | os.X_OK):
-            raise OutputError(f"{option} {path}: folder {parent} is not writable")
-        if wants_dir and path.exists() and not path.is_dir():
-            raise OutputError(f"{option} {path}: exists and is not a folder")
-        if not wants_dir and path.is_dir():
-            raise OutputError(f"{option} {path}: is a folder; give a file name")
 
 
 def animate(
@@ -126,7 +103,11 @@ def animate(
     OutputError, RigError, PlayerError
     """
     t_start = time.perf_counter()
-    check_outputs(video=video, frames_dir=frames_dir, obj_dir=obj_dir, glb=glb, sheet=sheet)
+    check_output_paths(
+        {"video": ("video", video), "glb": ("glb", glb), "sheet": ("picture", sheet),
+         "obj_dir": ("folder", obj_dir), "frames_dir": ("folder", frames_dir)},
+        {f"input {f.name}": f for f in input_files(mesh.path)} | {"WAV file": wav},
+    )
     if wav is not None and video is None:
         raise OutputError("a WAV file is only used with a video output (-o out.mp4)")
     values = stream_values(stream)
@@ -139,21 +120,29 @@ def animate(
     passes = int(bool(video or frames_dir or sheet)) + int(obj_dir is not None) + int(play)
     tracker = _Tracker(progress, count * max(passes, 1))
 
-    if video or frames_dir or sheet:
-        _render_pass(mesh, rig, deformer, values, frame_numbers, fps, size, video, frames_dir,
-                     _highlevel_notes(stream, len(values)),
-                     sheet, wav, timings, paths, tracker)
-    if obj_dir is not None:
-        t0 = time.perf_counter()
-        written = write_obj_sequence(obj_dir, mesh, _frames(deformer, values, timings), count,
-                                     progress=lambda k: tracker.step())
-        timings["obj"] = time.perf_counter() - t0
-        paths["obj_dir"] = str(obj_dir)
-        logger.info("%d OBJ frames in %.2f s", len(written), timings["obj"])
-    if glb is not None:
-        t0 = time.perf_counter()
-        paths["glb"] = str(write_glb(glb, mesh, deformer, values, frame_numbers, fps))
-        timings["glb"] = time.perf_counter() - t0
+    with StagedOutputs() as staged:
+        stage = {name: None if final is None else staged.path(final)
+                 for name, final in (("video", video), ("frames_dir", frames_dir),
+                                     ("obj_dir", obj_dir), ("glb", glb), ("sheet", sheet))}
+        if video or frames_dir or sheet:
+            _render_pass(mesh, rig, deformer, values, frame_numbers, fps, size, stage["video"],
+                         stage["frames_dir"], _highlevel_notes(stream, len(values)),
+                         stage["sheet"], wav, timings, tracker)
+        if obj_dir is not None:
+            t0 = time.perf_counter()
+            written = write_obj_sequence(stage["obj_dir"], mesh,
+                                         _frames(deformer, values, timings), count,
+                                         progress=lambda k: tracker.step())
+            timings["obj"] = time.perf_counter() - t0
+            logger.info("%d OBJ frames in %.2f s", len(written), timings["obj"])
+        if glb is not None:
+            t0 = time.perf_counter()
+            write_glb(stage["glb"], mesh, deformer, values, frame_numbers, fps)
+            timings["glb"] = time.perf_counter() - t0
+    # The block has moved every output into place together.
+    paths.update({name: str(final) for name, final in (
+        ("video", video), ("frames_dir", frames_dir), ("sheet", sheet), ("obj_dir", obj_dir),
+        ("glb", glb)) if final is not None})
     if play:
         from animate.player import play as play_window
 
@@ -221,7 +210,7 @@ def _highlevel_notes(stream, count: int) -> list[str]:
 
 
 def _render_pass(mesh, rig, deformer, values, frame_numbers, fps, size, video, frames_dir,
-                 notes, sheet, wav, timings, paths, tracker) -> None:
+                 notes, sheet, wav, timings, tracker) -> None:
     """Deform, render once per frame, and fan the images out to MP4, PNG frames and sheet."""
     from autofdp.render import VIDEO_SETTINGS, Renderer
 
@@ -253,18 +242,15 @@ def _render_pass(mesh, rig, deformer, values, frame_numbers, fps, size, video, f
                 yield image
 
         if video is not None:
-            paths["video"] = str(write_mp4(video, images(), (width, height), fps, wav=wav,
-                                           timing=timings))
+            write_mp4(video, images(), (width, height), fps, wav=wav, timing=timings)
         else:
             for _ in images():
                 pass
-    if frames_dir:
-        paths["frames_dir"] = str(frames_dir)
     if sheet:
         order = sorted(kept)
         labels = [f"{frame_label(int(frame_numbers[k]), fps)}  {notes[k]}".rstrip()
                   for k in order]
-        paths["sheet"] = str(write_sheet(sheet, compose_sheet([kept[k] for k in order], labels)))
+        write_sheet(sheet, compose_sheet([kept[k] for k in order], labels))
 
 
 def _save_png(path: Path, image: np.ndarray) -> None:

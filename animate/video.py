@@ -8,9 +8,12 @@ The file is written under a temporary name in the destination folder and renamed
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import os
+import signal
 import subprocess
+import threading
 import time
 from collections.abc import Callable, Iterable, Iterator, Mapping
 from pathlib import Path
@@ -31,12 +34,12 @@ def check_size(width: int, height: int) -> tuple[int, int]:
 
     Raises
     ------
-    ValueError
+    OutputError
         Odd or non-positive sizes, naming the value received.
     """
     width, height = int(width), int(height)
     if width <= 0 or height <= 0 or width % 2 or height % 2:
-        raise ValueError(f"video size must be positive and even (yuv420p), got {width}x{height}")
+        raise OutputError(f"video size must be positive and even (yuv420p), got {width}x{height}")
     return width, height
 
 
@@ -154,6 +157,7 @@ def write_mp4(
         raise OutputError(f"{wav}: audio file not found")
     tmp = temporary_sibling(path, ".mp4")
     written = 0
+    writer = None
     try:
         writer = imageio_ffmpeg.write_frames(
             str(tmp),
@@ -173,7 +177,8 @@ def write_mp4(
             if image.shape != (height, width, 3) or image.dtype != np.uint8:
                 raise ValueError(f"frame must be ({height}, {width}, 3) uint8, got {image.shape}")
             t0 = time.perf_counter()
-            writer.send(np.ascontiguousarray(image))
+            with _signals_deferred():
+                writer.send(np.ascontiguousarray(image))
             t_encode += time.perf_counter() - t0
             written += 1
             if progress is not None:
@@ -193,9 +198,31 @@ def write_mp4(
     except RuntimeError as exc:  # imageio-ffmpeg reports ffmpeg failures as RuntimeError
         raise OutputError(f"{path}: ffmpeg failed: {exc}") from None
     finally:
+        if writer is not None:
+            # Let ffmpeg finish with the file before it goes (else it complains on stderr).
+            with contextlib.suppress(Exception):
+                writer.close()
         tmp.unlink(missing_ok=True)
     logger.info("wrote %s: %d frames at %g fps, %dx%d", path, written, fps, width, height)
     return path
+
+
+@contextlib.contextmanager
+def _signals_deferred():
+    """Hold Ctrl-C and SIGTERM while a frame goes down ffmpeg's pipe.
+
+    A signal that interrupts the write leaves half a frame in the pipe, and ffmpeg reports it on
+    the terminal; held, it is delivered right after, between frames, and unwinds cleanly.
+    """
+    held = {signal.SIGINT, signal.SIGTERM, signal.SIGHUP}
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.pthread_sigmask(signal.SIG_BLOCK, held)
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, previous)
 
 
 def _mux_audio(video: Path, wav: Path, path: Path) -> None:

@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import signal
 import sys
 import time
 import traceback
@@ -22,6 +23,18 @@ from autofdp.errors import AutofdpError
 from autofdp.output import check_writable
 
 logger = logging.getLogger("autofdp")
+
+
+class Terminated(BaseException):
+    """SIGTERM or SIGHUP arrived: unwinds like Ctrl-C, so every temporary output is removed."""
+
+    def __init__(self, signum: int) -> None:
+        super().__init__(signal.Signals(signum).name)
+        self.signum = signum
+
+
+def _terminate(signum: int, _frame) -> None:
+    raise Terminated(signum)
 
 
 class Reporter:
@@ -107,6 +120,9 @@ def _size(text: str) -> tuple[int, int]:
         raise AutofdpError(f"--size must be WIDTHxHEIGHT like 640x480, got {text!r}") from None
     if not (16 <= w <= 8192 and 16 <= h <= 8192):
         raise AutofdpError(f"--size {text}: each side must be 16-8192 pixels")
+    if w % 2 or h % 2:
+        raise AutofdpError(f"--size {text}: both sides must be even (H.264 in yuv420p halves "
+                           f"the colour resolution), e.g. {w + w % 2}x{h + h % 2}")
     return w, h
 
 
@@ -215,14 +231,18 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(_join_axis_values(list(sys.argv[1:] if argv is None else argv)))
     logging.basicConfig(level=logging.WARNING, format="%(name)s: %(message)s")
+    previous = {sig: signal.signal(sig, _terminate) for sig in (signal.SIGTERM, signal.SIGHUP)}
     try:
         return int(args.func(args) or 0)
     except AutofdpError as exc:
         print(f"autofdp: {type(exc).__name__}: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print("autofdp: interrupted", file=sys.stderr)
+        print("autofdp: interrupted (no partial output left)", file=sys.stderr)
         return 130
+    except Terminated as exc:
+        print(f"autofdp: stopped by {exc} (no partial output left)", file=sys.stderr)
+        return 128 + exc.signum
     except Exception as exc:  # a bug: one line, not a traceback, unless asked for
         if args.debug:
             traceback.print_exc()
@@ -230,6 +250,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"autofdp: internal error: {type(exc).__name__}: {message} "
               "(run again with --debug for the traceback)", file=sys.stderr)
         return 3
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
 
 
 if __name__ == "__main__":

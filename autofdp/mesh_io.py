@@ -31,12 +31,14 @@ import fnmatch
 import hashlib
 import io
 import itertools
+import json
 import logging
 import re
 import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from urllib.parse import unquote
 
 import numpy as np
 import trimesh
@@ -1083,3 +1085,47 @@ def _split_corners(
     uv_id = unique % stride - 1
     uv = np.where((uv_id >= 0)[:, None], uv_table[np.maximum(uv_id, 0)], 0.0)
     return render_to_file, inverse.reshape(faces.shape).astype(np.int64), uv
+
+
+def input_files(path: str | Path, texture: str | Path | None = None) -> list[Path]:
+    """Every file :func:`load_mesh` may read for ``path``: outputs must never replace one.
+
+    The mesh file, ``texture``, an OBJ's material libraries and every image they name, a glTF's
+    external buffers and images, and the image :func:`load_mesh` would take from beside the
+    file. Files that do not exist are left out; nothing is parsed beyond what names files.
+
+    Parameters
+    ----------
+    path : str or Path
+        The mesh file.
+    texture : str or Path, optional
+        An explicit texture (``--texture``).
+
+    Returns
+    -------
+    list of Path
+    """
+    path = Path(path)
+    files = [path] + ([Path(texture).expanduser()] if texture is not None else [])
+    if not path.is_file():
+        return files
+    suffix = path.suffix.lower()
+    try:
+        if suffix == ".obj":
+            with open(path, "rb") as handle:
+                libs = [line[6:].decode("utf-8", "replace").strip() for line in handle
+                        if line.startswith(b"mtllib")]
+            files += [m for lib in libs if (m := _find_beside(path.parent, lib)) is not None]
+            files += list(_mtl_diffuse_maps(path, libs).values())
+        elif suffix == ".gltf":
+            document = json.loads(path.read_text(encoding="utf-8", errors="replace"))
+            for entry in document.get("buffers", []) + document.get("images", []):
+                uri = entry.get("uri", "") if isinstance(entry, dict) else ""
+                if uri and not uri.startswith("data:"):
+                    files.append(path.parent / unquote(uri))
+    except (OSError, ValueError, AttributeError, TypeError):
+        pass  # a file load_mesh will refuse with its own message
+    beside = _texture_beside(path)
+    if beside is not None:
+        files.append(beside)
+    return [f for f in files if f.is_file()]

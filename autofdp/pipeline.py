@@ -11,9 +11,10 @@ from pathlib import Path
 
 import numpy as np
 
-from autofdp.errors import AutofdpError, RigError
+from autofdp.errors import AutofdpError, OutputError, RigError
 from autofdp.label import LabelOptions, label_mesh
-from autofdp.mesh_io import FaceMesh, load_mesh
+from autofdp.mesh_io import FaceMesh, input_files, load_mesh
+from autofdp.output import StagedOutputs, check_output_paths, staged_dir
 from autofdp.resources import data_path
 from autofdp.rig import check_mesh_matches, read_rig, write_rig
 
@@ -28,6 +29,15 @@ def picture_paths(rig_path: Path) -> tuple[Path, Path]:
     """Overview and regions pictures beside a rig: ``head.rig.json`` -> ``head.overview.png``."""
     stem = rig_path.name.removesuffix(".json").removesuffix(".rig")
     return rig_path.with_name(f"{stem}.overview.png"), rig_path.with_name(f"{stem}.regions.png")
+
+
+def mesh_inputs(mesh_path: Path, texture: str | None = None) -> dict[str, Path]:
+    """The mesh file and every file loading it reads (MTL, textures), described for messages."""
+    files = input_files(mesh_path, texture)
+    described = {"mesh": files[0]} if files else {}
+    for extra in files[1:]:
+        described[f"{extra.suffix.lstrip('.').upper() or 'file'} {extra.name} of the mesh"] = extra
+    return described
 
 
 def keep_manual_fdps(new: dict, old: dict) -> list[str]:
@@ -61,7 +71,19 @@ def label_to_files(
     overview: bool = True,
     report: Report = _quiet,
 ) -> dict:
-    """Label ``mesh_path`` and write the rig (and its pictures) next to ``rig_path``."""
+    """Label ``mesh_path`` and write the rig (and its pictures) next to ``rig_path``.
+
+    The rig and its pictures are staged and appear together, or not at all.
+    """
+    overview_path, regions_path = picture_paths(rig_path)
+    check_output_paths(
+        {"-o": ("rig", rig_path),
+         f"the overview picture {overview_path.name}": ("picture", overview_path if overview
+                                                        else None),
+         f"the regions picture {regions_path.name}": ("picture", regions_path
+                                                      if overview and regions else None)},
+        mesh_inputs(mesh_path, texture),
+    )
     mesh = load_mesh(mesh_path, texture=texture)
     report(f"loaded {mesh.name}: {len(mesh.vertices)} vertices, {len(mesh.faces)} triangles")
     old = None
@@ -77,18 +99,21 @@ def label_to_files(
         report(f"kept {len(kept)} manual FDPs: {' '.join(kept) or '-'}")
     if regions:
         add_animation_data(mesh, rig, report)
-    write_rig(rig, rig_path)
+    with StagedOutputs() as staged:
+        write_rig(rig, staged.path(rig_path))
+        if overview:
+            from autofdp.overview import draw_overview
+
+            draw_overview(mesh, rig, staged.path(overview_path))
+            if regions and "regions" in rig:
+                from autofdp.region_picture import render_regions
+
+                render_regions(mesh, rig["regions"], rig["frame"], rig["fapu"]["ES0"],
+                               staged.path(regions_path))
     report(f"wrote {rig_path}")
     if overview:
-        from autofdp.overview import draw_overview
-
-        overview_path, regions_path = picture_paths(rig_path)
-        draw_overview(mesh, rig, overview_path)
         report(f"wrote {overview_path}")
         if regions and "regions" in rig:
-            from autofdp.region_picture import render_regions
-
-            render_regions(mesh, rig["regions"], rig["frame"], rig["fapu"]["ES0"], regions_path)
             report(f"wrote {regions_path}")
     return rig
 
@@ -111,13 +136,29 @@ def animate_to_files(mesh_path: Path, rig_path: Path, fap_path: Path, *, report:
     from animate.fapfile import read_fap
     from animate.pipeline import animate
 
-    stream = read_fap(fap_path, unmasked=unmasked)
-    mesh, rig = load_mesh_and_rig(mesh_path, rig_path, texture)
     if not any(outputs.get(k) for k in ("video", "glb", "obj_dir", "frames_dir", "sheet", "play")):
         raise AutofdpError("nothing to write: give -o OUT.mp4, --glb, --obj-dir, --frames-dir, "
                            "--sheet or --play")
+    check_output_paths(
+        {"-o": ("video", outputs.get("video"))},
+        {},
+    )
+    sheet_flag = "--sheet"
     if outputs.get("video") and not outputs.get("sheet"):
         outputs["sheet"] = Path(outputs["video"]).with_suffix(".png")  # people look first
+        sheet_flag = "the contact sheet (beside the video unless --sheet says where)"
+    check_output_paths(
+        {"-o": ("video", outputs.get("video")), "--glb": ("glb", outputs.get("glb")),
+         sheet_flag: ("picture", outputs.get("sheet")),
+         "--obj-dir": ("folder", outputs.get("obj_dir")),
+         "--frames-dir": ("folder", outputs.get("frames_dir"))},
+        {**mesh_inputs(mesh_path, texture), "rig": rig_path, "FAP file": fap_path,
+         "WAV file": outputs.get("wav")},
+    )
+    if outputs.get("wav") is not None and not Path(outputs["wav"]).is_file():
+        raise AutofdpError(f"--wav {outputs['wav']}: audio file not found")
+    stream = read_fap(fap_path, unmasked=unmasked)
+    mesh, rig = load_mesh_and_rig(mesh_path, rig_path, texture)
     report(f"{fap_path.name}: {stream.n_frames} frames at {stream.fps:g} fps")
     result = animate(mesh, rig, stream, progress=_counter(report, "frames"), **outputs)
     for written in result.get("paths", {}).values():
@@ -158,24 +199,30 @@ def run_demo(out: Path, report: Report = _quiet) -> dict[str, Path]:
 
     for needed in (DEFAULT_FACE, DEMO_FAP):
         if not needed.is_file():
-            raise AutofdpError(f"{needed}: the bundled demo file is missing; run autofdp from a "
-                               "clone of the repository (pip install -e .)")
+            raise AutofdpError(f"{needed}: the bundled demo file is missing; reinstall autofdp "
+                               "(./install.sh)")
     if out.exists() and not out.is_dir():
         raise AutofdpError(f"{out}: exists and is not a folder; choose another -o")
-    out.mkdir(parents=True, exist_ok=True)
-    rig_path = out / "face.rig.json"
-    rig = label_to_files(DEFAULT_FACE, rig_path, report=report)
-    mesh = load_mesh(DEFAULT_FACE)
-    written = {"rig": rig_path}
-    clips = {
-        "expressions": expression_sequence(DEMO_EXPRESSIONS, fps=25.0, seconds=2.0),
-        "talk": read_fap(DEMO_FAP),
-    }
-    for name, stream in clips.items():
-        report(f"rendering {name}: {stream.n_frames} frames at {stream.fps:g} fps")
-        result = animate(mesh, rig, stream, video=out / f"{name}.mp4", sheet=out / f"{name}.png",
-                         glb=out / f"{name}.glb" if name == "talk" else None,
-                         progress=_counter(report, "frames"))
-        report(f"wrote {out / name}.mp4 ({result['timings']['total']:.1f} s)")
-        written[name] = out / f"{name}.mp4"
+    try:
+        out.absolute().parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise OutputError(f"{out}: cannot make its folder ({exc.strerror})") from None
+    written = {"rig": out / "face.rig.json"}
+    # Everything is made in a staging folder beside ``out`` and moved in when all succeeded.
+    with staged_dir(out) as stage:
+        rig = label_to_files(DEFAULT_FACE, stage / "face.rig.json", report=report)
+        mesh = load_mesh(DEFAULT_FACE)
+        clips = {
+            "expressions": expression_sequence(DEMO_EXPRESSIONS, fps=25.0, seconds=2.0),
+            "talk": read_fap(DEMO_FAP),
+        }
+        for name, stream in clips.items():
+            report(f"rendering {name}: {stream.n_frames} frames at {stream.fps:g} fps")
+            result = animate(mesh, rig, stream, video=stage / f"{name}.mp4",
+                             sheet=stage / f"{name}.png",
+                             glb=stage / f"{name}.glb" if name == "talk" else None,
+                             progress=_counter(report, "frames"))
+            report(f"made {name}.mp4 ({result['timings']['total']:.1f} s)")
+            written[name] = out / f"{name}.mp4"
+    report(f"wrote {out}/: {', '.join(sorted(p.name for p in out.iterdir()))}")
     return written

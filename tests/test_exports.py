@@ -255,7 +255,7 @@ def test_failure_mid_write_leaves_nothing(tmp_path: Path, mesh, rig, monkeypatch
 
 def test_size_and_sheet_helpers() -> None:
     assert check_size(640, 480) == (640, 480)
-    with pytest.raises(ValueError, match="641x480"):
+    with pytest.raises(OutputError, match="641x480"):
         check_size(641, 480)
     assert choose_frames(100, 5).tolist() == [0, 25, 50, 74, 99]
     assert choose_frames(3, 12).tolist() == [0, 1, 2]
