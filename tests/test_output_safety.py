@@ -210,7 +210,8 @@ def test_a_signal_during_animate_removes_every_temporary_file(work, signum):
     rest = proc.stderr.read()
     code = proc.wait(timeout=60)
     assert code == 128 + signum, (seen, rest)
-    last = [line for line in rest.splitlines() if line.strip()]
+    # Progress lines ("[  1.2s] frames 10/100") may still arrive; then exactly one more line.
+    last = [line for line in rest.splitlines() if line.strip() and not line.startswith("[")]
     assert len(last) == 1 and "Traceback" not in rest, rest
     assert "no partial output left" in last[0]
     assert _snapshot(work) == before
