@@ -20,7 +20,8 @@ Layout of the file:
   vertex; with a neck fall-off the whole mesh turns rigidly (logged);
 - one animation: a ``weights`` channel (LINEAR) on the mesh node and, for the head, a
   ``rotation`` channel (LINEAR: glTF slerps quaternions) on the pivot node. Sampler times are
-  ``frame_number / fps`` seconds.
+  ``frame_number / fps`` seconds, except where glTF cannot take them (negative, repeated or
+  huge frame numbers: :func:`sampler_times`).
 """
 
 from __future__ import annotations
@@ -144,12 +145,59 @@ def head_quaternions(deformer: Deformer, values: np.ndarray) -> tuple[np.ndarray
 
 
 def sampler_times(frame_numbers: np.ndarray, fps: float) -> np.ndarray:
-    """Keyframe times ``frame_number / fps`` (s); file order if they are not increasing."""
-    frames = np.asarray(frame_numbers, np.float64)
+    """Keyframe times (s, float32) that glTF accepts: ``>= 0`` and strictly increasing.
+
+    A frame's time is ``frame_number / fps`` (fap_format.md, section 5), which is what a file
+    numbered from 0 or 1 gets. A file's frame numbers can break glTF's rule for a sampler's
+    input (section 5.25 of the specification: strictly increasing, and never negative) in three
+    ways, each handled with one warning:
+
+    - **negative** numbers: the times start at 0 (``(n - n_0) / fps``), keeping the gaps;
+    - numbers so large that float32 (the only component type glTF allows for times) cannot
+      tell consecutive frames apart (above about 2**23 / fps s: a frame counter of a clock,
+      not of the clip): the same shift to 0;
+    - numbers that **repeat or go back** (visage's encoder allows both; frames are played in
+      file order, as in the MP4), or gaps too wide for float32 even after the shift: the file
+      order, ``k / fps``.
+
+    Raises
+    ------
+    ValueError
+        If ``fps`` is not a positive number for which ``k / fps`` is a valid time (a
+        programming error: :func:`animate.fapfile.read_fap` bounds the frame rate).
+    """
+    fps = float(fps)
+    frames = np.asarray(frame_numbers, np.float64).reshape(-1)
+    if frames.size == 0:
+        return np.zeros(0, np.float32)
     if frames.size > 1 and np.any(np.diff(frames) <= 0):
-        logger.warning("frame numbers are not increasing; GLB times use the frame order")
-        frames = np.arange(frames.size, dtype=np.float64)
-    return (frames / float(fps)).astype(np.float32)
+        logger.warning("frame numbers repeat or go back; the GLB's keyframes follow the file "
+                       "order, one every 1/%g s", fps)
+        return _checked_times(np.arange(frames.size) / fps, fps)
+    times = (frames / fps).astype(np.float32)
+    if _valid_times(times):
+        return times
+    shifted = ((frames - frames[0]) / fps).astype(np.float32)
+    if _valid_times(shifted):
+        reason = "negative" if frames[0] < 0 else "too large for float32 times"
+        logger.warning("frame numbers are %s (first %d); the GLB's keyframes start at 0 s",
+                       reason, frames[0])
+        return shifted
+    logger.warning("frame numbers are too far apart for float32 times; the GLB's keyframes "
+                   "follow the file order, one every 1/%g s", fps)
+    return _checked_times(np.arange(frames.size) / fps, fps)
+
+
+def _valid_times(times: np.ndarray) -> bool:
+    """glTF's rule for an animation sampler's input: finite, >= 0, strictly increasing."""
+    return bool(np.isfinite(times).all() and times[0] >= 0 and np.all(np.diff(times) > 0))
+
+
+def _checked_times(times: np.ndarray, fps: float) -> np.ndarray:
+    times = times.astype(np.float32)
+    if not _valid_times(times):
+        raise ValueError(f"fps {fps!r} gives no valid glTF keyframe times for {times.size} frames")
+    return times
 
 
 class _Blob:
@@ -216,6 +264,10 @@ def build_glb(
     positions = deformer.neutral[to_file]
     morphs = build_morphs(deformer, np.asarray(values, np.float64), to_file)
     quats, pivot = head_quaternions(deformer, np.asarray(values, np.float64))
+    if not np.isfinite(morphs.weights).all() or (quats is not None
+                                                 and not np.isfinite(quats).all()):
+        # read_fap refuses such values with file:line; this guards other callers.
+        raise ValueError("FAP values give non-finite morph weights or head rotations")
 
     gltf = pygltflib.GLTF2(asset=pygltflib.Asset(generator="autofdp", version="2.0"))
     blob = _Blob(gltf)
