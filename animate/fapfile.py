@@ -10,9 +10,12 @@ The format, and every variant real files use, is described in
 
 The reader accepts every variant found in Xface, VREng and Greta files: CRLF line ends, tabs,
 ``#`` comment lines anywhere, version 2.0 or 2.1, header names containing spaces (or none),
-69-token masks (Greta), FAP 1 as one field (Greta), frame numbers starting at 0 or 1, and
-decimal values. Anything else malformed raises :class:`autofdp.errors.FapFormatError` with a
-``file:line`` message.
+69-token masks (Greta), FAP 1 as one field (Greta), frame numbers starting at 0 or 1, decimal
+values, and a UTF-8 byte-order mark (what Windows editors write). Anything else malformed
+raises :class:`autofdp.errors.FapFormatError` with a ``file:line`` message, and so do values no
+face can take (:data:`MAX_FAPU`, :data:`MAX_AU`), a frame rate outside :data:`FPS_RANGE` and a
+frame number beyond :data:`MAX_FRAME_NUMBER`: such a file is corrupt or in other units, and
+playing it would write garbage (or fail half way, after the video was written).
 
 Arrays are indexed by FAP number: column ``j`` of ``values`` and ``mask`` is FAP ``j``
 (column 0 is unused, so ``values[:, 3]`` is open_jaw). Low-level values are in the FAP's own
@@ -21,6 +24,7 @@ unit, FAPU/1024 or 1e-5 rad (AU), exactly as in the file; see ``autofdp/data/fap
 
 from __future__ import annotations
 
+import codecs
 import logging
 import math
 import os
@@ -32,6 +36,7 @@ import numpy as np
 
 from autofdp.errors import FapFormatError
 from autofdp.output import write_atomic
+from autofdp.resources import fap_table
 
 logger = logging.getLogger(__name__)
 
@@ -51,6 +56,18 @@ EXPRESSION_RANGES = ((0, 6), (0, 63), (0, 6), (0, 63), (0, 1), (0, 1))
 UNMASKED_POLICIES = ("hold", "zero")
 #: The version written by :func:`write_fap` (the one visage's encoder writes, and most files use).
 WRITE_VERSION = "2.1"
+#: Largest magnitude of a FAP value in FAPU (FAPU = X0 / 1024): ten times the unit's reference
+#: distance (10 ES0, 10 MNS0...). No face moves that far; the real Xface, VREng and Greta files
+#: stay within 1,080 (VREng eyes.fap's eyelids), the bundled demo within 1,024.
+MAX_FAPU = 10 * 1024
+#: Largest magnitude of an angle FAP in AU (1e-5 rad): one full turn. The real files stay within
+#: 56,298 (0.56 rad, VREng jag.fap's head yaw).
+MAX_AU = round(2 * math.pi * 1e5)
+#: Frame rates accepted (frames per second). Real files use 2 to 25; outside this range the
+#: video encoder fails and glTF's float32 keyframe times underflow or overflow.
+FPS_RANGE = (0.001, 1000.0)
+#: Largest magnitude of a frame number (2**31 - 1: at 25 fps, 2.7 years).
+MAX_FRAME_NUMBER = 2**31 - 1
 
 _HEADER_FORM = "'<version> <name> <fps> <nframes>'"
 _MASK_FORM = f"{N_FAPS} flags 0/1 (one per FAP 1-{N_FAPS})"
@@ -215,6 +232,12 @@ def _read_text(path: Path) -> str:
         raise FapFormatError(
             f"{path}: cannot be read ({exc.strerror}); expected a readable .fap file"
         ) from exc
+    if data.startswith((codecs.BOM_UTF16_LE, codecs.BOM_UTF16_BE)):
+        raise FapFormatError(
+            f"{path}:1: the file is UTF-16 text; expected ASCII or UTF-8 (save it as UTF-8)"
+        )
+    # A UTF-8 byte-order mark (Notepad, Excel exports) is not part of the header's version.
+    data = data.removeprefix(codecs.BOM_UTF8)
     try:
         return data.decode("utf-8")
     except UnicodeDecodeError:
@@ -259,8 +282,11 @@ def _parse_header(
     version, fps_token, frames_token = tokens[0], tokens[-2], tokens[-1]
     _parse_float(version, f"{where}: header version", "a number such as 2.1")
     fps = _parse_float(fps_token, f"{where}: header fps", "a positive frame rate")
-    if fps <= 0:
-        raise FapFormatError(f"{where}: header fps is {fps_token}; expected a positive frame rate")
+    if not FPS_RANGE[0] <= fps <= FPS_RANGE[1]:
+        raise FapFormatError(
+            f"{where}: header fps is {fps_token}; expected a positive frame rate from "
+            f"{FPS_RANGE[0]:g} to {FPS_RANGE[1]:g} (real files use 2-25)"
+        )
     n_frames = _parse_int(frames_token, f"{where}: header frame count", "an integer >= 0")
     if n_frames < 0:
         raise FapFormatError(
@@ -321,6 +347,11 @@ def _parse_value_line(path: Path, line: int, tokens: list[str], mask: np.ndarray
         )
 
     number = _parse_int(tokens[0], f"{where}: frame number", "an integer")
+    if abs(number) > MAX_FRAME_NUMBER:
+        raise FapFormatError(
+            f"{where}: frame number is {tokens[0]}; expected an integer of at most "
+            f"{MAX_FRAME_NUMBER} (frames are numbered from 0 or 1)"
+        )
     position = 1
     viseme = np.full(len(VISEME_FIELDS), -1, dtype=np.int64)
     if viseme_width:
@@ -344,8 +375,22 @@ def _parse_value_line(path: Path, line: int, tokens: list[str], mask: np.ndarray
     values[:3] = 0.0
     low_faps = np.flatnonzero(mask[3:]) + 3
     for fap, token in zip(low_faps, tokens[position:], strict=True):
-        values[fap] = _parse_float(token, f"{where}: value of FAP {fap}", "a number")
+        value = _parse_float(token, f"{where}: value of FAP {fap}", "a number")
+        unit, limit = _value_limit(int(fap))
+        if abs(value) > limit:
+            raise FapFormatError(
+                f"{where}: value of FAP {fap} ({fap_table()[int(fap)]['name']}) is {token}, "
+                f"no face moves that far; expected at most {limit} {unit} either way (real "
+                "files stay within a few thousand): is the file corrupt or in other units?"
+            )
+        values[fap] = value
     return _Frame(number, mask, values, viseme, expression)
+
+
+def _value_limit(fap: int) -> tuple[str, int]:
+    """(unit, largest magnitude) of a low-level FAP's value: :data:`MAX_AU` or :data:`MAX_FAPU`."""
+    unit = fap_table()[fap]["unit"]
+    return (unit, MAX_AU) if unit == "AU" else (f"{unit} FAPU", MAX_FAPU)
 
 
 def _parse_fields(
@@ -503,6 +548,11 @@ def _check_stream(stream: FapStream) -> None:
         raise ValueError("stream.expression has -1 fields in a frame where FAP 2 is masked")
     if not np.isfinite(stream.values[stream.mask]).all():
         raise ValueError("stream.values has NaN or infinite values where masked")
+    for fap in np.flatnonzero(stream.mask[:, 3:].any(axis=0)) + 3:
+        unit, limit = _value_limit(int(fap))
+        if np.abs(stream.values[stream.mask[:, fap], fap]).max() > limit:
+            raise ValueError(f"stream.values of FAP {fap} exceed {limit} {unit}, which "
+                             "read_fap refuses")
 
 
 def _format_number(value: float) -> str:

@@ -21,7 +21,7 @@ from animate.deform import Deformer
 from animate.gltf import write_glb
 from animate.objseq import frame_name, write_obj_sequence
 from animate.sheet import choose_frames, compose_sheet, frame_label, write_sheet
-from animate.video import check_size, face_camera, write_mp4
+from animate.video import check_size, check_wav, face_camera, write_mp4
 from autofdp.errors import OutputError, RigError
 from autofdp.output import staged_dir
 
@@ -129,6 +129,8 @@ def animate(
     check_outputs(video=video, frames_dir=frames_dir, obj_dir=obj_dir, glb=glb, sheet=sheet)
     if wav is not None and video is None:
         raise OutputError("a WAV file is only used with a video output (-o out.mp4)")
+    if wav is not None:
+        check_wav(wav)  # before the render, not after it
     values = stream_values(stream)
     fps, frame_numbers = float(stream.fps), np.asarray(stream.frame_numbers)
     _check_rig_mesh(rig, mesh)

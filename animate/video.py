@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from autofdp.errors import OutputError
+from autofdp.errors import AudioError, OutputError
 from autofdp.output import temporary_sibling
 
 logger = logging.getLogger(__name__)
@@ -38,6 +38,69 @@ def check_size(width: int, height: int) -> tuple[int, int]:
     if width <= 0 or height <= 0 or width % 2 or height % 2:
         raise ValueError(f"video size must be positive and even (yuv420p), got {width}x{height}")
     return width, height
+
+
+#: RIFF containers of WAV audio: plain RIFF, and RF64/BW64 for files over 4 GB (ffmpeg reads all).
+_WAV_CONTAINERS = (b"RIFF", b"RF64", b"BW64")
+
+
+def check_wav(path: str | os.PathLike[str]) -> Path:
+    """Check, before any rendering, that ``path`` is a WAV file the muxer can read.
+
+    It must exist, be a readable file, start with a RIFF (or RF64/BW64) ``WAVE`` header, and
+    hold a ``fmt `` chunk followed by a ``data`` chunk with at least one byte of audio. Only the
+    chunk headers are read, so this is instant however long the audio is.
+
+    Returns
+    -------
+    Path
+        ``path``.
+
+    Raises
+    ------
+    autofdp.errors.AudioError
+        One line: the file, what is wrong with it, what to do.
+    """
+    path = Path(path)
+    if path.is_dir():
+        raise AudioError(f"{path}: is a folder; give a .wav file for --wav")
+    try:
+        with path.open("rb") as handle:
+            problem = _wav_problem(handle)
+    except FileNotFoundError:
+        raise AudioError(f"{path}: no such file; give an existing .wav file for --wav") from None
+    except OSError as exc:
+        raise AudioError(f"{path}: cannot be read ({exc.strerror or exc}); check its "
+                         "permissions, or give another .wav file") from None
+    if problem:
+        raise AudioError(f"{path}: {problem}; give a WAV file (convert it with e.g. "
+                         "'ffmpeg -i input output.wav')")
+    return path
+
+
+def _wav_problem(handle) -> str | None:
+    """What keeps an open binary file from being a WAV with audio, or None."""
+    head = handle.read(12)
+    if len(head) == 0:
+        return "is empty, not a WAV file"
+    if len(head) < 12 or head[:4] not in _WAV_CONTAINERS or head[8:12] != b"WAVE":
+        return "is not a WAV file (no RIFF/WAVE header)"
+    seen_fmt = False
+    while True:
+        chunk = handle.read(8)
+        if len(chunk) < 8:
+            return ("has no audio data (no 'data' chunk)" if seen_fmt
+                    else "is truncated: no 'fmt ' chunk describing the audio")
+        kind, size = chunk[:4], int.from_bytes(chunk[4:], "little")
+        if kind == b"fmt ":
+            seen_fmt = True
+        elif kind == b"data":
+            if not seen_fmt:
+                return "is malformed: its 'data' chunk comes before the 'fmt ' chunk"
+            if not handle.read(1):
+                return "has no audio data (an empty 'data' chunk)"
+            return None
+        handle.seek(size + (size & 1), os.SEEK_CUR)  # chunks are padded to even sizes
 
 
 def face_camera(
@@ -144,14 +207,16 @@ def write_mp4(
     Raises
     ------
     OutputError
-        Unwritable destination, a missing WAV, or ffmpeg failing (its message is included).
+        Unwritable destination, or ffmpeg failing (its message is included).
+    AudioError
+        ``wav`` is not a readable WAV file (:func:`check_wav`; checked before encoding).
     """
     import imageio_ffmpeg
 
     path = Path(path)
     width, height = check_size(*size)
-    if wav is not None and not Path(wav).is_file():
-        raise OutputError(f"{wav}: audio file not found")
+    if wav is not None:
+        check_wav(wav)
     tmp = temporary_sibling(path, ".mp4")
     written = 0
     try:

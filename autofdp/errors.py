@@ -22,3 +22,7 @@ class FapFormatError(AutofdpError):
 
 class OutputError(AutofdpError):
     """An output path that cannot be written."""
+
+
+class AudioError(AutofdpError):
+    """An audio file (``--wav``) that is missing, unreadable or not a WAV file."""
