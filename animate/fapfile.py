@@ -63,8 +63,8 @@ MAX_FAPU = 10 * 1024
 #: Largest magnitude of an angle FAP in AU (1e-5 rad): one full turn. The real files stay within
 #: 56,298 (0.56 rad, VREng jag.fap's head yaw).
 MAX_AU = round(2 * math.pi * 1e5)
-#: Frame rates accepted (frames per second). Real files use 2 to 25; outside this range the
-#: video encoder fails and glTF's float32 keyframe times underflow or overflow.
+#: Frame rates accepted (frames per second). Real files use 2 to 25; far outside, glTF's
+#: float32 keyframe times underflow to 0 (fps 1e300) or overflow to infinity (fps 1e-300).
 FPS_RANGE = (0.001, 1000.0)
 #: Largest magnitude of a frame number (2**31 - 1: at 25 fps, 2.7 years).
 MAX_FRAME_NUMBER = 2**31 - 1
