@@ -135,6 +135,7 @@ def animate_to_files(mesh_path: Path, rig_path: Path, fap_path: Path, *, report:
     """Play ``fap_path`` on the labelled mesh and write the requested outputs."""
     from animate.fapfile import read_fap
     from animate.pipeline import animate
+    from animate.video import check_wav
 
     if not any(outputs.get(k) for k in ("video", "glb", "obj_dir", "frames_dir", "sheet", "play")):
         raise AutofdpError("nothing to write: give -o OUT.mp4, --glb, --obj-dir, --frames-dir, "
@@ -155,8 +156,8 @@ def animate_to_files(mesh_path: Path, rig_path: Path, fap_path: Path, *, report:
         {**mesh_inputs(mesh_path, texture), "rig": rig_path, "FAP file": fap_path,
          "WAV file": outputs.get("wav")},
     )
-    if outputs.get("wav") is not None and not Path(outputs["wav"]).is_file():
-        raise AutofdpError(f"--wav {outputs['wav']}: audio file not found")
+    if outputs.get("wav") is not None:
+        check_wav(outputs["wav"])  # before the rig and the mesh are even read
     stream = read_fap(fap_path, unmasked=unmasked)
     mesh, rig = load_mesh_and_rig(mesh_path, rig_path, texture)
     report(f"{fap_path.name}: {stream.n_frames} frames at {stream.fps:g} fps")
