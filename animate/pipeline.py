@@ -22,8 +22,9 @@ from animate.gltf import write_glb
 from animate.objseq import frame_name, write_obj_sequence
 from animate.sheet import choose_frames, compose_sheet, frame_label, write_sheet
 from animate.video import check_size, face_camera, write_mp4
-from autofdp.errors import OutputError, RigError
+from autofdp.errors import OutputError
 from autofdp.output import staged_dir
+from autofdp.rig import check_rig_for_mesh
 
 logger = logging.getLogger(__name__)
 
@@ -131,7 +132,7 @@ def animate(
         raise OutputError("a WAV file is only used with a video output (-o out.mp4)")
     values = stream_values(stream)
     fps, frame_numbers = float(stream.fps), np.asarray(stream.frame_numbers)
-    _check_rig_mesh(rig, mesh)
+    check_rig_for_mesh(rig, mesh)
     deformer = Deformer(mesh.vertices, rig)
     timings: dict[str, float] = {"setup": time.perf_counter() - t_start}
     paths: dict[str, str] = {}
@@ -178,15 +179,6 @@ class _Tracker:
         self.done += 1
         if self.callback is not None:
             self.callback(self.done, self.total)
-
-
-def _check_rig_mesh(rig: Mapping, mesh) -> None:
-    expected = (rig.get("mesh") or {}).get("vertices")
-    if expected is not None and int(expected) != len(mesh.vertices):
-        raise RigError(
-            f"the rig was made for a mesh of {expected} vertices, this one has "
-            f"{len(mesh.vertices)}; label this mesh first"
-        )
 
 
 def _frames(deformer: Deformer, values: np.ndarray, timings: dict[str, float]) -> Iterator:

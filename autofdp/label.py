@@ -42,6 +42,7 @@ from autofdp.refine import (
 )
 from autofdp.render import Camera, Renderer, framing_camera, look_at, vertex_normals
 from autofdp.resources import fdp_points, read_table
+from autofdp.rig import topology_sha256
 from autofdp.scene import LabelScene
 
 logger = logging.getLogger(__name__)
@@ -752,6 +753,7 @@ def _rig(
             "sha256": mesh.sha256,
             "vertices": int(len(mesh.vertices)),
             "faces": int(len(mesh.faces)),
+            "topology": topology_sha256(mesh.faces),
         },
         "frame": frame.as_dict(),
         "fapu": fapu,

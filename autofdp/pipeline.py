@@ -69,7 +69,7 @@ def label_to_files(
         if not rig_path.is_file():
             raise RigError(f"{rig_path}: --keep-manual needs an existing rig at --output")
         old = read_rig(rig_path)
-        check_mesh_matches(old, mesh.sha256, len(mesh.vertices), str(rig_path))
+        check_mesh_matches(old, mesh, str(rig_path))
     rig = label_mesh(mesh, LabelOptions(orientation=orientation, auto_orient=auto_orient,
                                         progress=report))
     if old is not None:
@@ -98,7 +98,7 @@ def load_mesh_and_rig(mesh_path: Path, rig_path: Path, texture: str | None = Non
     """Load a mesh and its rig, checking they belong together."""
     mesh = load_mesh(mesh_path, texture=texture)
     rig = read_rig(rig_path)
-    check_mesh_matches(rig, mesh.sha256, len(mesh.vertices), str(rig_path))
+    check_mesh_matches(rig, mesh, str(rig_path))
     if "facedeftables" not in rig:
         raise RigError(f"{rig_path}: the rig has no FaceDefTables (labelled with --no-regions?); "
                        "relabel without --no-regions")

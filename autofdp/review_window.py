@@ -1017,7 +1017,7 @@ def open_review(mesh_path: Path, rig_path: Path, *, texture: str | None = None,
 
     mesh = load_mesh(mesh_path, texture=texture)
     rig = read_rig(rig_path)
-    check_mesh_matches(rig, mesh.sha256, len(mesh.vertices), str(rig_path))
+    check_mesh_matches(rig, mesh, str(rig_path))
     model = ReviewModel(mesh.vertices, mesh.faces, rig, path=rig_path)
     return ReviewWindow(mesh, model, width=width, height=height, say=say)
 
