@@ -26,10 +26,11 @@ from conftest import FIXTURE_FACE, labelled
 import autofdp.rig
 from animate.fapfile import read_fap
 from animate.pipeline import animate
+from autofdp.cli import main
 from autofdp.errors import RigError
 from autofdp.mesh_io import load_mesh
 from autofdp.pipeline import DEMO_FAP, add_animation_data
-from autofdp.rig import check_mesh_matches, dumps_rig, read_rig, topology_sha256, write_rig
+from autofdp.rig import dumps_rig, read_rig, write_rig
 
 N = 2121  # vertices of the bundled face: valid ids are 0..2120
 
@@ -40,7 +41,7 @@ def rig() -> dict:
     mesh, labels = labelled("fixture")
     rig = copy.deepcopy(labels)
     add_animation_data(mesh, rig)
-    assert len(mesh.vertices) == N and rig["mesh"]["topology"] == topology_sha256(mesh.faces)
+    assert len(mesh.vertices) == N
     return json.loads(dumps_rig(rig))  # exactly what the file holds
 
 
@@ -237,6 +238,12 @@ def test_the_real_rig_is_valid(tmp_path: Path, rig: dict) -> None:
     assert read_rig(_write(tmp_path, rig)) == rig
 
 
+def test_the_rig_records_the_topology(rig: dict) -> None:
+    faces = load_mesh(FIXTURE_FACE).faces  # file-order triangles, file vertex ids
+    assert rig["mesh"]["topology"] == autofdp.rig.topology_sha256(faces)
+    assert autofdp.rig.topology_sha256(faces[::-1]) != rig["mesh"]["topology"]
+
+
 @pytest.mark.parametrize("case", ["fapu is a list", "radians_per_unit a string", "ES0 infinite",
                                   "vertex id float", "NaN in a motion row",
                                   "weights shorter than vertices", "frame axis zero"])
@@ -271,7 +278,7 @@ def test_other_topology_is_refused(tmp_path: Path, rig: dict) -> None:
     mesh = load_mesh(_copy_face(tmp_path, _permuted_obj()))
     assert len(mesh.vertices) == N  # the count alone would accept it
     with pytest.raises(RigError, match="other faces or another vertex order") as caught:
-        check_mesh_matches(read_rig(path), mesh, str(path))
+        autofdp.rig.check_mesh_matches(read_rig(path), mesh, str(path))
     assert str(caught.value).startswith(f"{path}: ") and "autofdp label" in str(caught.value)
     with pytest.raises(RigError, match="another vertex order"):
         animate(mesh, rig, read_fap(DEMO_FAP), sheet=tmp_path / "sheet.png")
@@ -280,8 +287,8 @@ def test_other_topology_is_refused(tmp_path: Path, rig: dict) -> None:
 def test_moved_vertices_run_with_one_warning(tmp_path: Path, rig: dict, caplog) -> None:
     mesh = load_mesh(_copy_face(tmp_path, _moved_obj()))
     caplog.set_level(logging.WARNING, logger="autofdp.rig")
-    check_mesh_matches(rig, mesh, "face.rig.json")
-    check_mesh_matches(rig, mesh, "rig")  # e.g. the CLI's load, then animate(): still one
+    autofdp.rig.check_mesh_matches(rig, mesh, "face.rig.json")
+    autofdp.rig.check_mesh_matches(rig, mesh, "rig")  # the CLI's load, then animate(): one
     assert [r.getMessage() for r in caplog.records] == [
         f"face.rig.json: {mesh.path} is not the file this rig was labelled from: same faces and "
         "vertex ids, other positions; animating it with the FAPU and regions measured on the "
@@ -293,9 +300,10 @@ def test_a_rig_from_before_the_topology_hash(tmp_path: Path, rig: dict, caplog) 
     old = copy.deepcopy(rig)
     del old["mesh"]["topology"]
     caplog.set_level(logging.WARNING, logger="autofdp.rig")
-    check_mesh_matches(old, load_mesh(FIXTURE_FACE), "old.rig.json")  # the same file: silent
+    check = autofdp.rig.check_mesh_matches
+    check(old, load_mesh(FIXTURE_FACE), "old.rig.json")  # the same file: silent
     assert caplog.records == []
-    check_mesh_matches(old, load_mesh(_copy_face(tmp_path, _moved_obj())), "old.rig.json")
+    check(old, load_mesh(_copy_face(tmp_path, _moved_obj())), "old.rig.json")
     assert len(caplog.records) == 1 and "predates the topology check" in caplog.records[0].msg
 
 
@@ -304,38 +312,58 @@ def test_another_vertex_count_says_both_counts(tmp_path: Path, rig: dict) -> Non
     other["mesh"]["vertices"] = 5000
     other["mesh"]["sha256"] = "0" * 64
     with pytest.raises(RigError, match=f"a mesh of 5000 vertices, .* has {N}; relabel"):
-        check_mesh_matches(other, load_mesh(FIXTURE_FACE), "face.rig.json")
+        autofdp.rig.check_mesh_matches(other, load_mesh(FIXTURE_FACE), "face.rig.json")
 
 
 # ----------------------------------------------------------------------------------------------
 # The command line: one line, exit 2, nothing written, inputs untouched
 
 
-def _cli_refuses(folder: Path, rig_text: str | None, obj_text: str | None, rig: dict,
-                 ) -> tuple[int, str, dict, dict, Path]:
+def _cli_refuses(folder: Path, rig_text: str | None, obj_text: str | None, rig: dict, *,
+                 in_process=None) -> tuple[int, str, dict, dict, Path]:
+    """Run ``autofdp animate`` on a copy of the face and a rig: exit code, stderr, the folder's
+    files (name -> sha256) before and after, the rig's path."""
     folder.mkdir()
     mesh = _copy_face(folder, obj_text)
     rig_path = folder / "face.rig.json"
     rig_path.write_text(rig_text if rig_text is not None else json.dumps(rig), encoding="utf-8")
     before = {p.name: _sha(p) for p in folder.iterdir()}
-    code, _, stderr = _animate_cli(mesh, rig_path)
+    if in_process is None:
+        code, _, stderr = _animate_cli(mesh, rig_path)
+    else:  # the same main() as the console script, without a new interpreter's 1 s start-up
+        code = main(["animate", str(mesh), str(rig_path), str(DEMO_FAP), "-o",
+                     str(folder / "out.mp4")])
+        stderr = in_process.readouterr().err
     after = {p.name: _sha(p) for p in folder.iterdir()}
     return code, stderr, before, after, rig_path
 
 
-def test_cli_refuses_each_bad_rig(tmp_path: Path, rig: dict) -> None:
-    def one(case: str):
-        text = json.dumps(_bad_rig(rig, case), indent=1)
-        return case, _cli_refuses(tmp_path / f"case{list(CASES).index(case)}", text, None, rig)
+def _assert_refused(case: str, result) -> None:
+    code, stderr, before, after, rig_path = result
+    line = _one_line(stderr)
+    assert code == 2, (case, stderr)
+    assert line.startswith(f"autofdp: RigError: {rig_path}: "), (case, line)
+    assert CASES[case][1] in line, (case, line)
+    assert after == before, case  # no out.mp4, no sheet, inputs byte-identical
+
+
+@pytest.mark.parametrize("case", CASES)
+def test_cli_refuses_each_bad_rig(tmp_path: Path, rig: dict, case: str, capsys) -> None:
+    text = json.dumps(_bad_rig(rig, case), indent=1)
+    _assert_refused(case, _cli_refuses(tmp_path / "c", text, None, rig, in_process=capsys))
+
+
+def test_console_script_refuses_bad_rigs(tmp_path: Path, rig: dict) -> None:
+    """A few of the cases in a real process (stderr as the user sees it, no traceback)."""
+    cases = ["ES0 infinite", "vertex id true", "frame axis zero", "mesh is a string"]
+
+    def one(k: int):
+        text = json.dumps(_bad_rig(rig, cases[k]), indent=1)
+        return _cli_refuses(tmp_path / f"case{k}", text, None, rig)
 
     with ThreadPoolExecutor(max_workers=2) as pool:
-        results = list(pool.map(one, CASES))
-    for case, (code, stderr, before, after, rig_path) in results:
-        line = _one_line(stderr)
-        assert code == 2, (case, stderr)
-        assert line == f"autofdp: RigError: {rig_path}: " + line.split(f"{rig_path}: ", 1)[1]
-        assert CASES[case][1] in line, (case, line)
-        assert after == before, case  # no out.mp4, no sheet, inputs byte-identical
+        for case, result in zip(cases, pool.map(one, range(len(cases))), strict=True):
+            _assert_refused(case, result)
 
 
 def test_cli_refuses_a_permuted_mesh(tmp_path: Path, rig: dict) -> None:
