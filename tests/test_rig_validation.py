@@ -48,7 +48,7 @@ def rig() -> dict:
 @pytest.fixture(autouse=True)
 def _fresh_warnings(monkeypatch) -> None:
     """The once-per-process warnings start afresh in every test."""
-    monkeypatch.setattr(autofdp.rig, "_WARNED", set())
+    monkeypatch.setattr(autofdp.rig, "_WARNED", set(), raising=False)
 
 
 def _set(path: tuple, value):
