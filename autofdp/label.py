@@ -42,7 +42,7 @@ from autofdp.refine import (
 )
 from autofdp.render import Camera, Renderer, framing_camera, look_at, vertex_normals
 from autofdp.resources import fdp_points, read_table
-from autofdp.scene import LabelScene
+from autofdp.scene import LabelScene, render_view
 
 logger = logging.getLogger(__name__)
 
@@ -139,27 +139,71 @@ def _crops(size: int) -> list[tuple[int, int, int]]:
     return out
 
 
+@dataclass
+class FaceBox:
+    """The face chosen in a view: ``box (4,)`` (x0, y0, x1, y1 pixels), its ``score`` and how
+    many distinct faces the view showed (``count``, 0 when none scored above the threshold)."""
+
+    box: np.ndarray
+    score: float
+    count: int
+
+
+#: Faces whose box areas are within this ratio of the largest count as equally big; of those,
+#: the one nearest the centre of the view is labelled.
+SAME_SIZE = 0.8
+
+
 def _find_face_box(
     detector: LandmarkDetector, image: np.ndarray, small_faces: bool
-) -> tuple[np.ndarray, float]:
-    """Best face box ``(4,)`` (x0, y0, x1, y1 pixels) in the image, searching crops if needed.
+) -> FaceBox:
+    """The face to label in the image, searching crops if needed, and how many faces it shows.
 
     BlazeFace sees a 128-pixel version of its input, so a face that fills a few percent of a
     full-body view is invisible to it: windows of a half and a quarter of the image find it.
+    Boxes of several windows whose centres fall inside each other's are one face. Of several
+    faces the biggest is labelled (the file's subject, and the one the landmark model sees with
+    most pixels), of faces about as big (:data:`SAME_SIZE`) the one nearest the view's centre
+    (where the whole-mesh framing puts the subject).
     """
     size = image.shape[0]
-    best_box, best_score = np.zeros(4), 0.0
+    boxes: list[np.ndarray] = []
+    scores: list[float] = []
+    best_seen = 0.0
     for x0, y0, side in _crops(size) if small_faces else [(0, 0, size)]:
-        box, score = detector.detect_face_box(image[y0 : y0 + side, x0 : x0 + side])
-        if score > best_score:
-            best_box, best_score = box + np.array([x0, y0, x0, y0], float), score
-        if side == size and score > 0.85:
+        found, best = detector.detect_face_boxes(image[y0 : y0 + side, x0 : x0 + side])
+        best_seen = max(best_seen, best)
+        boxes += [box + np.array([x0, y0, x0, y0], float) for box, _ in found]
+        scores += [score for _, score in found]
+        if side == size and found and max(score for _, score in found) > 0.85:
             break
-    return best_box, best_score
+    if not boxes:
+        return FaceBox(np.zeros(4), best_seen, 0)
+    box_array, score_array = np.stack(boxes), np.asarray(scores)
+    # one face per group of boxes whose centres lie inside one another's (best score first)
+    order = np.argsort(-score_array, kind="stable")
+    centres = 0.5 * (box_array[:, :2] + box_array[:, 2:])
+    # contains[a, b]: the centre of box b lies inside box a
+    lo, hi = box_array[:, None, :2], box_array[:, None, 2:]
+    contains = ((lo <= centres[None]) & (centres[None] <= hi)).all(axis=2)
+    same = contains | contains.T
+    faces: list[int] = []
+    for k in order:  # a handful of boxes
+        if not same[k, faces].any():
+            faces.append(int(k))
+    chosen = np.asarray(faces)
+    area = np.prod(box_array[chosen, 2:] - box_array[chosen, :2], axis=1)
+    big = chosen[area >= SAME_SIZE * area.max()]
+    off_centre = np.linalg.norm(centres[big] - 0.5 * size, axis=1)
+    pick = int(big[np.argmin(off_centre)])
+    return FaceBox(box_array[pick], float(score_array[pick]), len(faces))
 
 
-def _face_camera_from_box(scene: LabelScene, camera: Camera, box: np.ndarray) -> Camera | None:
-    """A camera aimed at the face in ``box`` of ``camera``'s image, the face filling the view."""
+def _face_camera_from_box(
+    scene: LabelScene, camera: Camera, box: np.ndarray
+) -> tuple[Camera, np.ndarray] | None:
+    """A camera aimed at the face in ``box`` of ``camera``'s image, the face filling the view,
+    and the surface point ``(3,)`` it looks at (working coordinates)."""
     center = np.array([[0.5 * (box[0] + box[2]), 0.5 * (box[1] + box[3])]])
     grid = center + (np.stack(np.meshgrid([-0.2, 0, 0.2], [-0.2, 0, 0.2]), -1).reshape(-1, 2)
                      * (box[2:] - box[:2]))
@@ -173,7 +217,7 @@ def _face_camera_from_box(scene: LabelScene, camera: Camera, box: np.ndarray) ->
     d = half_world / np.tan(0.5 * camera.yfov)
     eye = target - camera.forward * d
     pose = look_at(eye, target, camera.pose[:3, 1])
-    return Camera(pose=pose, yfov=camera.yfov, width=camera.width, height=camera.height)
+    return Camera(pose=pose, yfov=camera.yfov, width=camera.width, height=camera.height), target
 
 
 @cache
@@ -304,9 +348,13 @@ def _choose_orientation(
     the best is then turned a little while the face looks squarer.
     """
     size = 256
-    used = np.unique(mesh.faces)
-    caster = SurfaceCaster(mesh.vertices, mesh.faces)
-    with Renderer(mesh, size, size) as renderer:
+    surface = mesh.surface
+    if not surface:
+        raise MeshError(surface.problem)
+    used = np.unique(surface.faces)
+    caster = SurfaceCaster(mesh.vertices, surface.faces)
+    with Renderer(render_view(mesh, surface) if surface.changed else mesh, size, size
+                  ) as renderer:
         views = []
         for rotation in axis_orientations():
             vertices = mesh.vertices @ rotation.T
@@ -315,12 +363,12 @@ def _choose_orientation(
             views.append((rotation, vertices, camera, renderer.draw(vertices, camera)))
         for small_faces in (False, True):
             found = [_find_face_box(detector, view[3], small_faces) for view in views]
-            scores = np.array([score for _, score in found])
+            scores = np.array([face.score for face in found])
             facing = np.zeros(len(views))
             for k in np.flatnonzero(scores >= MIN_FACE_SCORE):
                 rotation, vertices, camera, image = views[k]
                 if small_faces:
-                    camera = _zoom_on_box(camera, found[k][0])
+                    camera = _zoom_on_box(camera, found[k].box)
                     image = renderer.draw(vertices, camera)
                 facing[k] = _facing_score(detector, image, camera, rotation, caster)
             # A whole view of a body can score 0.5 on its torso; only a face the landmark
@@ -338,7 +386,7 @@ def _choose_orientation(
         # mesh about the face's centre, with the camera fixed on it, by 30 and then 15
         # degrees about the view's x and y while the face looks squarer.
         if small_faces:
-            camera = _zoom_on_box(camera, found[best][0])
+            camera = _zoom_on_box(camera, found[best].box)
         center = camera.eye + camera.forward * float(np.linalg.norm(
             np.median(vertices[used], axis=0) - camera.eye))
         hit = caster.cast(((camera.eye @ rotation))[None], (camera.forward @ rotation)[None])
@@ -408,16 +456,28 @@ def _label(
 ) -> dict:
     mesh, size = scene.mesh, options.image_size
     whole = scene.whole_view()
-    box, score = _find_face_box(detector, scene.render(whole), small_faces=True)
+    face = _find_face_box(detector, scene.render(whole), small_faces=True)
+    score = face.score
     if score < MIN_FACE_SCORE:
         raise MeshError(
             f"{mesh.path}: no face found on the mesh (best detector score {score:.2f}); "
             "check its orientation (--up/--front, or --auto-orient) or that it is a face"
         )
-    camera = _face_camera_from_box(scene, whole, box)
-    if camera is None:
+    aimed = _face_camera_from_box(scene, whole, face.box)
+    if aimed is None:
         raise MeshError(f"{mesh.path}: the face found in the view is not on the mesh's surface")
-    stage("find_face", f"face found (score {score:.2f})")
+    camera, target = aimed
+    # The geometric searches (ears, jaw corners, skull, tongue) keep to the chosen head.
+    left_out = scene.keep_to_head(target)
+    if face.count > 1:
+        note = (f"{face.count} faces seen in the whole-mesh view: labelled the biggest, nearest "
+                "the centre of the view"
+                + (f"; {left_out} mesh parts of the other heads left out" if left_out else
+                   " (the heads are one connected part: the others were not left out)"))
+        logger.warning("%s: %s", mesh.path, note)
+        scene.notes.append(note)
+    stage("find_face", f"face found (score {score:.2f})" + (
+        f", {face.count} faces in view" if face.count > 1 else ""))
 
     # Turn the camera until it looks at the face head-on: whatever the mesh's rotation, the
     # final view is then the same, and so are the landmarks.
@@ -624,10 +684,10 @@ def _map_fdps(
     # glTF scan's seam runs over the crown, which then looked like the edge of a face mask).
     rep = weld_map(scene.vertices)
     rim = np.zeros(len(scene.vertices), bool)
-    for loop in boundary_loops(rep[scene.mesh.faces]):
+    for loop in boundary_loops(rep[scene.faces]):
         rim[loop] = True
     rim = rim[rep]
-    rim_face = rim[scene.mesh.faces].any(axis=1)
+    rim_face = rim[scene.faces].any(axis=1)
 
     def cast(origins: np.ndarray, direction: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         points, face = cast_in_face_frame(scene, frame, origins, direction)
@@ -654,8 +714,8 @@ def _tongue(scene: LabelScene, frame: FaceFrame, estimates: dict[str, FdpEstimat
     lips = {i: frame.to_face(e.point[None])[0] for i, e in estimates.items()
             if i in ("2.2", "2.3", "8.1", "8.3", "8.4")}
     skin = scene.skin_part(np.stack([e.point for e in estimates.values()]))
-    normals = vertex_normals(scene.vertices, scene.mesh.faces) @ frame.axes.T
-    found = tongue_points(frame.to_face(scene.vertices), scene.mesh.faces, labels, normals, skin,
+    normals = vertex_normals(scene.vertices, scene.faces) @ frame.axes.T
+    found = tongue_points(frame.to_face(scene.vertices), scene.faces, labels, normals, skin,
                           lips, es0)
     if isinstance(found, str):
         return found
@@ -682,7 +742,7 @@ def _rig(
     # The FDP's vertex: the corner of its triangle it is closest to (the paper moves vertices);
     # a point the geometry put on a vertex (an opening's corner, a lip's side of the slit)
     # keeps that vertex, which may not be the nearest corner of the nearest triangle.
-    vertex = mesh.faces[face, np.argmax(bary, axis=1)]
+    vertex = scene.faces[face, np.argmax(bary, axis=1)]
     tree = cKDTree(scene.vertices[scene.used])
     distance, nearest = tree.query(working)
     exact = distance < 1e-7 * np.ptp(scene.vertices[scene.used], axis=0).max()
@@ -697,7 +757,7 @@ def _rig(
     # on the skin in the next). Pupils may be on an eyeball.
     labels = scene.components
     skin = np.bincount(labels[vertex]).argmax()
-    skin_faces = mesh.faces[labels[mesh.faces[:, 0]] == skin]
+    skin_faces = scene.faces[labels[scene.faces[:, 0]] == skin]
     es0_guess = np.linalg.norm(working[ids.index("3.5")] - working[ids.index("3.6")]) if {
         "3.5", "3.6"} <= set(ids) else np.ptp(scene.vertices[scene.used], axis=0).max()
     off_skin = [k for k, fdp in enumerate(ids) if labels[vertex[k]] != skin
@@ -760,7 +820,7 @@ def _rig(
         "labelling": {
             "orientation": rotation.tolist(),
             "views": int(n_views),
-            "notes": fapu_notes,
+            "notes": [*scene.notes, *fapu_notes],
             "seconds": {k: round(v, 3) for k, v in options.timings.items()},
         },
     }

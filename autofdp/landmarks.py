@@ -418,6 +418,25 @@ class LandmarkDetector:
             return np.zeros(4), best
         return found[0][0], found[0][1]
 
+    def detect_face_boxes(self, image: np.ndarray) -> tuple[list[tuple[np.ndarray, float]], float]:
+        """Every face box BlazeFace finds (after non-maximum suppression), best score first.
+
+        Parameters
+        ----------
+        image : (h, w, 3) uint8
+            RGB image.
+
+        Returns
+        -------
+        boxes : list of (box (4,) float64, score float)
+            ``x0, y0, x1, y1`` in image pixels; empty when no face scores above the threshold.
+        best : float
+            The best detection score seen (also below the threshold).
+        """
+        image = _check_image(image)
+        found, best = self._detections(image)
+        return [(box, float(score)) for box, score, _ in found], best
+
     # ---------------------------------------------------------------- mesh
     def _run_mesh(self, image: np.ndarray, roi: _Roi) -> tuple[np.ndarray, np.ndarray, float]:
         crop, affine = _warp(image, roi, _MESH_SIZE)

@@ -60,7 +60,7 @@ def covered_eyes(
     face = scene.caster.cast_pixels(camera, landmarks.xy)
     if not face.hit.any():
         return out
-    skin = np.bincount(labels[scene.mesh.faces[face.face[face.hit], 0]]).argmax()
+    skin = np.bincount(labels[scene.faces[face.face[face.hit], 0]]).argmax()
     for side, lid, pupil in (("left", LEFT_LID, "3.5"), ("right", RIGHT_LID, "3.6")):
         contour = landmarks.xy[list(lid)]
         dark = dark_iris_fraction(luminance, contour)
@@ -71,7 +71,7 @@ def covered_eyes(
         if not middle.hit[0]:
             out[pupil] = (f"{side} eye opening is a hole (no eyeball): pupil estimated as the "
                           "centre of the eyelid contour")
-        elif labels[scene.mesh.faces[middle.face[0], 0]] != skin:
+        elif labels[scene.faces[middle.face[0], 0]] != skin:
             out[pupil] = (f"{side} iris not visible (an eyeball without an iris in the picture): "
                           "pupil estimated as the centre of the eyelid contour")
         else:
@@ -143,7 +143,7 @@ def refine_on_geometry(
     """Sharpen corners, lid and lip midpoints, nose tip and chin on the geometry (in place)."""
     face_v = frame.to_face(scene.vertices)
     face_fdp = {i: frame.to_face(e.point[None])[0] for i, e in estimates.items()}
-    loops = boundary_loops(scene.mesh.faces)
+    loops = boundary_loops(scene.faces)
     openings = find_openings(face_v, loops, face_fdp, es0, _skin_distance(scene, estimates, loops))
     rules = {r.fdp: r.refine for r in landmark_rules()}
 
@@ -252,7 +252,7 @@ def _lip_contact(
     Returns False (changing nothing) when the lips are joined by triangles.
     """
     seeds = [int(np.argmin(np.linalg.norm(face_v - face_fdp[i], axis=1))) for i in ("8.1", "8.2")]
-    slit = lip_contact(face_v, scene.mesh.faces, seeds[0], seeds[1], es0)
+    slit = lip_contact(face_v, scene.faces, seeds[0], seeds[1], es0)
     if slit is None:
         return False
     upper, lower = face_v[slit.upper], slit.lower_point
