@@ -225,7 +225,8 @@ def fapu_scale(fapu: Mapping[str, float], unit: str, where: str) -> float:
     return float(fapu[key]) / 1024.0
 
 
-def translation_matrix(rig: Mapping, n_vertices: int) -> scipy.sparse.csr_matrix:
+def translation_matrix(rig: Mapping, n_vertices: int, neutral: np.ndarray | None = None
+                       ) -> scipy.sparse.csr_matrix:
     """The FaceDefTables as one sparse matrix.
 
     Parameters
@@ -234,6 +235,8 @@ def translation_matrix(rig: Mapping, n_vertices: int) -> scipy.sparse.csr_matrix
         The rig (``"fapu"``, ``"facedeftables"``).
     n_vertices : int
         Number of file-order vertices n.
+    neutral : (n, 3) float, optional
+        Neutral positions: copies of an FDP's vertex (a welded triangle soup) blend as it does.
 
     Returns
     -------
@@ -262,7 +265,8 @@ def translation_matrix(rig: Mapping, n_vertices: int) -> scipy.sparse.csr_matrix
         scale = fapu_scale(fapu, str(table.get("unit", "")), where)
         checked.append((key, fap, ids, motion, scale))
     fdp_vertex = {k: int(v["vertex"]) for k, v in rig.get("fdp", {}).items()}
-    blend = blend_weights({key: tables[key] for key, *_ in checked}, fdp_vertex, n_vertices)
+    blend = blend_weights({key: tables[key] for key, *_ in checked}, fdp_vertex, n_vertices,
+                          neutral)
     for key, fap, ids, motion, scale in checked:
         rows.append((3 * ids[:, None] + np.arange(3)).reshape(-1))
         cols.append(np.full(3 * ids.size, fap, dtype=np.int64))
@@ -641,7 +645,7 @@ class Deformer:
         self.n = int(neutral.shape[0])
         self.block = int(block)
         self.neutral = np.ascontiguousarray(neutral, dtype=np.float32)
-        self.matrix = translation_matrix(rig, self.n)
+        self.matrix = translation_matrix(rig, self.n, self.neutral)
         self.translational = [int(j) for j in np.flatnonzero(np.diff(self.matrix.tocsc().indptr))]
         self.joints = group_joints(read_rotations(rig, self.n))
         self._tiles = build_tiles(self.matrix, self.neutral.reshape(-1))

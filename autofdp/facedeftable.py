@@ -122,8 +122,8 @@ def build_tables(regions: Mapping, rig: Mapping, *,
     return out
 
 
-def blend_weights(tables: Mapping, fdp_vertex: Mapping[str, int], n_vertices: int
-                  ) -> dict[str, np.ndarray]:
+def blend_weights(tables: Mapping, fdp_vertex: Mapping[str, int], n_vertices: int,
+                  vertices: np.ndarray | None = None) -> dict[str, np.ndarray]:
     """Per-table scale factors that make overlapping regions blend instead of adding up.
 
     The paper's motion factors (direction x weight) are kept in the rig; played as they are,
@@ -145,6 +145,10 @@ def blend_weights(tables: Mapping, fdp_vertex: Mapping[str, int], n_vertices: in
     fdp_vertex : mapping of str to int
         Each labelled FDP's vertex.
     n_vertices : int
+    vertices : (n, 3) float, optional
+        Neutral positions. When given, a vertex at exactly an FDP vertex's position (a copy of
+        it in a welded triangle soup, :func:`autofdp.mesh_io.check_surface`) counts as that
+        FDP's vertex, so that the copies move as one.
 
     Returns
     -------
@@ -158,6 +162,18 @@ def blend_weights(tables: Mapping, fdp_vertex: Mapping[str, int], n_vertices: in
         groups.setdefault(group, []).append(key)
     owners = {fdp_vertex[t["fdp"]]: t["fdp"] for t in tables.values() if t.get("fdp") in fdp_vertex}
     owner_ids = np.fromiter(owners, np.int64, len(owners))
+    # own[i]: the FDP vertex standing for vertex i (itself, or the FDP vertex it is a copy of)
+    own_of = np.arange(n_vertices)
+    if vertices is not None and len(owner_ids) and tables:
+        ids = np.unique(np.concatenate([np.asarray(t["vertices"], np.int64)
+                                        for t in tables.values()] + [owner_ids]))
+        _, group = np.unique(np.asarray(vertices, float)[ids], axis=0, return_inverse=True)
+        group = group.ravel()
+        head = np.full(group.max() + 1, -1, np.int64)
+        is_owner = np.isin(ids, owner_ids)
+        head[group[is_owner]] = ids[is_owner]
+        copy = head[group] >= 0
+        own_of[ids[copy]] = head[group[copy]]
     factors: dict[str, np.ndarray] = {}
     for keys in groups.values():
         total = np.zeros(n_vertices)
@@ -171,9 +187,9 @@ def blend_weights(tables: Mapping, fdp_vertex: Mapping[str, int], n_vertices: in
             ids, w = weights[key]
             factor = 1.0 / np.maximum(1.0, total[ids])
             own = fdp_vertex.get(tables[key].get("fdp"), -1)
-            anchored = np.isin(ids, owner_ids)
+            anchored = np.isin(own_of[ids], owner_ids)
             factor[anchored] = 0.0
-            mine = ids == own
+            mine = own_of[ids] == own
             factor[mine] = 1.0 / np.maximum(w[mine], 1e-12)  # the FDP row moves by exactly 1
             factors[key] = factor
     return factors

@@ -207,10 +207,13 @@ class GeodesicSolver:
     cut_edges : (c, 2) int, optional
         Vertex pairs (file ids) whose graph edges are removed: distances never cross them. Unfolded
         edges that would jump over a removed edge are removed too.
-    weld : bool
+    weld : bool or (n,) int array
         Treat vertices at the same position as one (a mesh split at UV seams). Off by default: a
         region stays on its own connected component, and separate parts that touch the face
         (ICT's eyelashes and eye overlays share positions with the lid rims) must not join it.
+        An array is the weld itself: ``weld[i]`` is the vertex standing for vertex i (a
+        triangle soup welded by :func:`autofdp.mesh_io.check_surface`); every vertex of one
+        representative gets the same distance.
     """
 
     def __init__(self, vertices: np.ndarray, faces: np.ndarray, *, unfold: bool = True,
@@ -219,7 +222,12 @@ class GeodesicSolver:
         self.vertices = vertices
         self.faces = faces
         self.n = len(vertices)
-        self.rep = weld_map(vertices) if weld else np.arange(self.n, dtype=np.int64)
+        if isinstance(weld, np.ndarray):
+            if weld.shape != (self.n,) or (self.n and (weld.min() < 0 or weld.max() >= self.n)):
+                raise MeshError(f"weld must be ({self.n},) vertex ids, got shape {weld.shape}")
+            self.rep = weld.astype(np.int64)
+        else:
+            self.rep = weld_map(vertices) if weld else np.arange(self.n, dtype=np.int64)
         wfaces = self.rep[faces]
         wfaces = wfaces[(wfaces[:, 0] != wfaces[:, 1]) & (wfaces[:, 1] != wfaces[:, 2])
                         & (wfaces[:, 2] != wfaces[:, 0])]
@@ -235,6 +243,10 @@ class GeodesicSolver:
             self.diagonal_length = np.zeros(0)
         self.referenced = np.zeros(self.n, bool)
         self.referenced[faces.ravel()] = True
+        # a welded vertex is referenced when any of its copies is
+        grouped = np.zeros(self.n, bool)
+        np.logical_or.at(grouped, self.rep, self.referenced)
+        self.referenced = grouped[self.rep]
         self.graph = self._graph(cut_edges)
         logger.debug("geodesic graph: %d vertices, %d edges, %d unfolded edges",
                      self.n, len(self.edges), len(self.diagonals))

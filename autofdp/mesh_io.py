@@ -236,9 +236,14 @@ def check_surface(vertices: np.ndarray, faces: np.ndarray, *, name: str = "mesh"
         (its corners do not meet) or that the weld would collapse.
     """
     vertices = np.asarray(vertices, dtype=np.float64)
-    faces = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
+    faces = np.asarray(faces, dtype=np.int64)
     n = len(vertices)
     rep = np.arange(n, dtype=np.int64)
+    if (vertices.ndim != 2 or faces.ndim != 2 or faces.shape[1] != 3
+            or (faces.size and (faces.min() < 0 or faces.max() >= n))
+            or not np.isfinite(vertices).all()):
+        # not a triangle mesh: left to the caller's validator, which says what it got
+        return SurfaceCheck(rep, faces, np.arange(len(faces)), len(faces))
     notes: list[str] = []
     uses = np.bincount(faces.ravel(), minlength=n)
     single = float(np.mean(uses[faces.ravel()] == 1)) if faces.size else 0.0

@@ -61,6 +61,7 @@ from autofdp import facedeftable, rotations
 from autofdp.errors import RigError
 from autofdp.fapu import FaceFrame
 from autofdp.geodesic import GeodesicSolver
+from autofdp.mesh_io import check_surface
 from autofdp.resources import fdp_points, read_table
 
 logger = logging.getLogger(__name__)
@@ -473,7 +474,14 @@ class RegionBuilder:
                 raise RigError(f"the rig has no {key!r} entry; label the mesh first")
         self.falloff = falloff
         self.rig = rig
-        self.solver = GeodesicSolver(vertices, faces)
+        # A triangle soup is welded and duplicate triangles dropped, as for labelling: every
+        # copy of a welded vertex gets the same distance, weight and motion, so it moves as one.
+        surface = check_surface(vertices, faces, name="the mesh")
+        if surface:
+            self.solver = GeodesicSolver(vertices, np.asarray(faces)[surface.kept],
+                                         weld=surface.rep if surface.welded else False)
+        else:
+            self.solver = GeodesicSolver(vertices, faces)
         self.vertices = self.solver.vertices
         self.frame = FaceFrame.from_dict(rig["frame"])
         self.fapu = {k: float(v) for k, v in rig["fapu"].items()}
