@@ -203,7 +203,8 @@ def _face_camera_from_box(
     scene: LabelScene, camera: Camera, box: np.ndarray
 ) -> tuple[Camera, np.ndarray] | None:
     """A camera aimed at the face in ``box`` of ``camera``'s image, the face filling the view,
-    and the surface point ``(3,)`` it looks at (working coordinates)."""
+    and the surface points ``(k, 3)`` a grid of rays over the box's middle hit (working
+    coordinates)."""
     center = np.array([[0.5 * (box[0] + box[2]), 0.5 * (box[1] + box[3])]])
     grid = center + (np.stack(np.meshgrid([-0.2, 0, 0.2], [-0.2, 0, 0.2]), -1).reshape(-1, 2)
                      * (box[2:] - box[:2]))
@@ -217,7 +218,8 @@ def _face_camera_from_box(
     d = half_world / np.tan(0.5 * camera.yfov)
     eye = target - camera.forward * d
     pose = look_at(eye, target, camera.pose[:3, 1])
-    return Camera(pose=pose, yfov=camera.yfov, width=camera.width, height=camera.height), target
+    return (Camera(pose=pose, yfov=camera.yfov, width=camera.width, height=camera.height),
+            hits.point[hits.hit])
 
 
 @cache
@@ -466,9 +468,9 @@ def _label(
     aimed = _face_camera_from_box(scene, whole, face.box)
     if aimed is None:
         raise MeshError(f"{mesh.path}: the face found in the view is not on the mesh's surface")
-    camera, target = aimed
+    camera, face_points = aimed
     # The geometric searches (ears, jaw corners, skull, tongue) keep to the chosen head.
-    left_out = scene.keep_to_head(target)
+    left_out = scene.keep_to_head(face_points)
     if face.count > 1:
         note = (f"{face.count} faces seen in the whole-mesh view: labelled the biggest, nearest "
                 "the centre of the view"

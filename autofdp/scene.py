@@ -118,14 +118,16 @@ class LabelScene:
         inside[face_part] = True
         return np.flatnonzero(inside)
 
-    def keep_to_head(self, point: np.ndarray) -> int:
-        """Narrow the scene to the head whose face is at ``point (3,)`` (working coordinates).
+    def keep_to_head(self, points: np.ndarray) -> int:
+        """Narrow the scene to the head whose face is at ``points (k, 3)`` (working coordinates).
+
+        The face's part is the one most of ``points`` are nearest (:meth:`skin_part`), so a
+        point on an eyelash strip or an eye film does not stand for the head.
 
         ``faces``, ``used`` and ``caster`` keep only the head's parts (:meth:`head_parts`), and
         the other parts are no longer drawn. Returns how many parts were left out.
         """
-        _, face, _ = self.caster.closest(np.asarray(point, float)[None])
-        part = int(self.components[self.faces[int(face[0]), 0]])
+        part = self.skin_part(points)
         keep = np.zeros(int(self.components.max()) + 1, bool)
         keep[self.head_parts(part)] = True
         on_head = keep[self.components[self.faces[:, 0]]]
