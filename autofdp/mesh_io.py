@@ -155,10 +155,12 @@ class FaceMesh:
     @property
     def surface(self) -> SurfaceCheck:
         """The connected surface labelling works on (:func:`check_surface`), computed once."""
-        cached = self.__dict__.get("_surface")
-        if cached is None:
+        # kept with the arrays it was made from: a copy given new vertices or faces (as the
+        # tests' subdivided and decimated copies are) checks its own
+        vertices, faces, cached = self.__dict__.get("_surface", (None, None, None))
+        if vertices is not self.vertices or faces is not self.faces:
             cached = check_surface(self.vertices, self.faces, name=str(self.path))
-            self.__dict__["_surface"] = cached
+            self.__dict__["_surface"] = (self.vertices, self.faces, cached)
         return cached
 
 
