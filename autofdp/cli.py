@@ -20,7 +20,7 @@ from pathlib import Path
 
 from autofdp import __version__
 from autofdp.errors import AutofdpError
-from autofdp.output import check_writable
+from autofdp.io.output import check_writable
 
 logger = logging.getLogger("autofdp")
 
@@ -50,7 +50,7 @@ class Reporter:
 
 
 def _orientation(args: argparse.Namespace):
-    from autofdp.mesh_io import orientation_matrix
+    from autofdp.io.mesh import orientation_matrix
 
     if args.up is None and args.front is None:
         return None
@@ -62,7 +62,7 @@ def _orientation(args: argparse.Namespace):
 
 def label_command(args: argparse.Namespace) -> int:
     """``autofdp label``: label a mesh and write the rig, overview and regions pictures."""
-    from autofdp.pipeline import label_to_files
+    from autofdp.workflow import label_to_files
 
     report = Reporter(args.quiet)
     mesh_path = Path(args.mesh)
@@ -84,14 +84,14 @@ def label_command(args: argparse.Namespace) -> int:
 
 def review_command(args: argparse.Namespace) -> int:
     """``autofdp review``: open the review window."""
-    from autofdp.review_window import run_review
+    from autofdp.review.window import run_review
 
     return run_review(Path(args.mesh), Path(args.rig), texture=args.texture)
 
 
 def animate_command(args: argparse.Namespace) -> int:
     """``autofdp animate``: play a FAP file on a labelled mesh."""
-    from autofdp.pipeline import animate_to_files
+    from autofdp.workflow import animate_to_files
 
     report = Reporter(args.quiet)
     animate_to_files(
@@ -128,7 +128,7 @@ def _size(text: str) -> tuple[int, int]:
 
 def fap_info_command(args: argparse.Namespace) -> int:
     """``autofdp fap-info``: describe a FAP file."""
-    from animate.fapfile import fap_info, format_info, read_fap
+    from autofdp.animate.fapfile import fap_info, format_info, read_fap
 
     info = fap_info(read_fap(args.fap))
     print(json.dumps(info) if args.json else format_info(info))
@@ -137,7 +137,7 @@ def fap_info_command(args: argparse.Namespace) -> int:
 
 def demo_command(args: argparse.Namespace) -> int:
     """``autofdp demo``: label the bundled face and animate the paper's expressions."""
-    from autofdp.pipeline import run_demo
+    from autofdp.workflow import run_demo
 
     run_demo(Path(args.output), report=Reporter(args.quiet))
     return 0

@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
-from animate.deform import Deformer
+from autofdp.animate.deform import Deformer
 
 FRAMES = 1024
 RENDER_FRAMES = 60
@@ -91,7 +91,7 @@ def file_values(frames: int = FRAMES, path: Path = XFACE_ANGER) -> np.ndarray | 
     """
     if not path.is_file():
         return None
-    from animate.fapfile import read_fap
+    from autofdp.animate.fapfile import read_fap
 
     values = read_fap(path).values
     return np.tile(values, (-(-frames // len(values)), 1))[:frames]
@@ -145,10 +145,10 @@ def bench_deform(deformer: Deformer, repeats: int = 7) -> dict[str, float]:
 def bench_render(mesh, rig: dict, deformer: Deformer, size=(640, 480)) -> dict[str, float]:
     """Frames/s of deform + upload + draw at ``size`` with the per-frame split, ms.
 
-    Uses the video settings :func:`animate.pipeline.animate` uses (one sample + FXAA).
+    Uses the video settings :func:`autofdp.animate.animation.animate` uses (one sample + FXAA).
     """
-    from animate.video import face_camera
-    from autofdp.render import VIDEO_SETTINGS, Renderer
+    from autofdp.animate.video import face_camera
+    from autofdp.render.renderer import VIDEO_SETTINGS, Renderer
 
     values = stream_values(RENDER_FRAMES, True)
     timing = {"deform": 0.0, "upload": 0.0, "draw": 0.0}
@@ -173,7 +173,7 @@ def synthetic_mesh(vertices: np.ndarray):
     """A FaceMesh of the synthetic head (no file behind it)."""
     from pathlib import Path
 
-    from autofdp.mesh_io import FaceMesh
+    from autofdp.io.mesh import FaceMesh
 
     shape = trimesh.creation.uv_sphere(radius=10.0, count=[106, 128])
     return FaceMesh(path=Path("synthetic_head"), sha256="", vertices=vertices,

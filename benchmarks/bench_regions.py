@@ -20,9 +20,10 @@ sys.path.insert(0, str(ROOT))
 
 from test_regions import CORPUS, ict_mesh, mediapipe_mesh  # noqa: E402
 
-from autofdp import facedeftable, rotations  # noqa: E402
-from autofdp.geodesic import GeodesicSolver  # noqa: E402
-from autofdp.regions import RegionBuilder, animation_data  # noqa: E402
+from autofdp.geometry.geodesic import GeodesicSolver  # noqa: E402
+from autofdp.rig import facedeftable, rotations  # noqa: E402
+from autofdp.rig.assemble import animation_data  # noqa: E402
+from autofdp.rig.regions import RegionBuilder  # noqa: E402
 
 
 def _fmm_from_vertex(solver, faces: np.ndarray, vertex_face: np.ndarray, vid: int) -> np.ndarray:
@@ -197,7 +198,7 @@ def deform(vertices: np.ndarray, data: dict, rig: dict, faps: dict[int, float]) 
 
 def pictures(folder: Path) -> list[Path]:
     """Region colour maps of the corpus meshes and the jaw opened both ways."""
-    from autofdp.region_picture import render_regions
+    from autofdp.render.region_picture import render_regions
 
     folder.mkdir(parents=True, exist_ok=True)
     written = []

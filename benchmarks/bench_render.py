@@ -1,7 +1,8 @@
 """Benchmark of the video renderer: the ICT FaceKit head at 640x480, vertices changing every frame.
 
 ``Renderer.draw`` with a new ``(n, 3)`` array per frame, through the camera the animation video
-uses (``animate.video.face_camera``). The frames are deformed before the clock starts, so the
+uses (``autofdp.animate.video.face_camera``). The frames are deformed before the clock starts, so
+the
 figures are upload (vertex normals + ``glBufferSubData``) and draw (render + colour readback)
 only. On Mesa llvmpipe the machine's other load moves these numbers by tens of percent: each
 figure is the median over ``repeats`` runs of ``frames`` frames, each run's own median.
@@ -57,7 +58,7 @@ def measure(
     Parameters
     ----------
     options : dict
-        Name -> keyword arguments of :class:`autofdp.render.Renderer`. The renderers draw
+        Name -> keyword arguments of :class:`autofdp.render.renderer.Renderer`. The renderers draw
         in turn, one frame each, so that they share the machine's load.
     mesh_path : path
         Mesh to draw; the ICT FaceKit head by default. An empty dict if it is missing.
@@ -70,9 +71,9 @@ def measure(
         Per name: ``upload_ms``, ``draw_ms``, ``frame_ms`` (their sum), ``fps``
         (``1000 / frame_ms``).
     """
-    from animate.video import face_camera
-    from autofdp.mesh_io import load_mesh
-    from autofdp.render import Renderer
+    from autofdp.animate.video import face_camera
+    from autofdp.io.mesh import load_mesh
+    from autofdp.render.renderer import Renderer
 
     if not Path(mesh_path).is_file():
         return {}
@@ -104,7 +105,7 @@ def measure(
 
 def run(mesh_path: Path = ICT) -> dict[str, float]:
     """Figures of the video settings (``video_*``) and of the defaults (``labelling_*``)."""
-    from autofdp.render import VIDEO_SETTINGS
+    from autofdp.render.renderer import VIDEO_SETTINGS
 
     results = measure({"video": VIDEO_SETTINGS, "labelling": {}}, mesh_path)
     return {f"{name}_{key}": value for name, figures in results.items()
@@ -113,7 +114,7 @@ def run(mesh_path: Path = ICT) -> dict[str, float]:
 
 def table(mesh_path: Path = ICT) -> dict[str, dict[str, float]]:
     """:func:`measure` for every combination of ``samples``, ``lighting`` and ``fxaa``."""
-    from autofdp.render import LIGHTINGS
+    from autofdp.render.renderer import LIGHTINGS
 
     options = {
         f"samples={samples} lighting={lighting} fxaa={fxaa}":

@@ -34,8 +34,8 @@ CORPUS = {
 
 def labelling() -> tuple[dict[str, float], dict]:
     """Seconds to load and label each mesh (best of 2), and the ICT mesh + rig for later."""
-    from autofdp.label import label_mesh
-    from autofdp.mesh_io import load_mesh
+    from autofdp.io.mesh import load_mesh
+    from autofdp.label.labeller import label_mesh
 
     figures: dict[str, float] = {}
     keep = {}
@@ -53,7 +53,7 @@ def labelling() -> tuple[dict[str, float], dict]:
         keep[name] = (mesh, rig)
     if "ict" in keep:
         # --auto-orient: the 24 axis orientations, then the turns that square the face up.
-        from autofdp.label import LabelOptions
+        from autofdp.label.labeller import LabelOptions
 
         times = []
         for _ in range(2):
@@ -65,7 +65,7 @@ def labelling() -> tuple[dict[str, float], dict]:
 
 
 def animation_data_time(mesh, rig: dict) -> tuple[float, dict]:
-    from autofdp.regions import animation_data
+    from autofdp.rig.assemble import animation_data
 
     t0 = time.perf_counter()
     data = animation_data(mesh.vertices, mesh.faces, rig)

@@ -45,8 +45,8 @@ _cache: dict[str, tuple] = {}
 
 def labelled(name: str):
     """(FaceMesh, rig) of a corpus mesh or ``"fixture"``, labelled once per session."""
-    from autofdp.label import label_mesh
-    from autofdp.mesh_io import load_mesh
+    from autofdp.io.mesh import load_mesh
+    from autofdp.label.labeller import label_mesh
 
     if name not in _cache:
         path = FIXTURE_FACE if name == "fixture" else corpus_path(name)

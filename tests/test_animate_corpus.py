@@ -10,13 +10,13 @@ import numpy as np
 import pytest
 from conftest import FAPS, labelled, needs_shared
 
-from animate.deform import Deformer
-from animate.fapfile import read_fap
-from animate.highlevel import load_profiles
-from animate.pipeline import animate
+from autofdp.animate.animation import animate
+from autofdp.animate.deform import Deformer
+from autofdp.animate.fapfile import read_fap
+from autofdp.animate.highlevel import load_profiles
 from autofdp.fapu import FaceFrame
-from autofdp.regions import animation_data
 from autofdp.resources import fap_table
+from autofdp.rig.assemble import animation_data
 
 _rigged: dict[str, tuple] = {}
 

@@ -28,7 +28,8 @@ import scipy.sparse as sp
 from conftest import closed_boundary_loops, labelled
 from scipy.sparse.csgraph import connected_components
 
-from autofdp.regions import RegionBuilder, animation_data
+from autofdp.rig.assemble import animation_data
+from autofdp.rig.regions import RegionBuilder
 
 MESHES = ("ict", "canonical", "lps", "makehuman", "fixture")
 
@@ -240,7 +241,7 @@ def test_a_barrier_that_cannot_be_made_is_noted_in_the_rig(caplog):
     # must say so (and the log warn), not skip it silently.
     mesh, rig = labelled("fixture")
     rig = dict(rig, fdp={k: v for k, v in rig["fdp"].items() if k != "3.2"})
-    with caplog.at_level("WARNING", logger="autofdp.regions"):
+    with caplog.at_level("WARNING", logger="autofdp.rig.regions"):
         data = animation_data(mesh.vertices, mesh.faces, rig)
     assert "right eyelids" in data["animation_notes"]["barrier right eyelids"]
     assert any("no right eyelids barrier" in r.getMessage() for r in caplog.records)

@@ -164,9 +164,9 @@ def _raise_internal(*_args, **_kwargs):
 def test_an_unforeseen_exception_is_one_line_and_exit_3(tmp_path, monkeypatch, capsys,
                                                          debug_first):
     # A bug in the library (not an AutofdpError) must not reach the user as a traceback.
-    import autofdp.pipeline
+    import autofdp.workflow
 
-    monkeypatch.setattr(autofdp.pipeline, "label_to_files", _raise_internal)
+    monkeypatch.setattr(autofdp.workflow, "label_to_files", _raise_internal)
     label = ["label", str(FIXTURE_FACE), "-o", str(tmp_path / "face.rig.json")]
     assert main(label) == 3
     line = _one_error_line(capsys.readouterr().err)

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from animate.deform import ROTATION_ORDER, Deformer, rotate_per_vertex, rotation_matrices
+from autofdp.animate.deform import ROTATION_ORDER, Deformer, rotate_per_vertex, rotation_matrices
 from autofdp.errors import RigError
 
 FAPU = {"ES0": 6.4, "IRISD0": 1.1, "ENS0": 3.9, "MNS0": 1.6, "MW0": 5.0, "AU": 1e-5}

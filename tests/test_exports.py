@@ -14,14 +14,14 @@ import pytest
 import trimesh
 from PIL import Image
 
-from animate.deform import Deformer
-from animate.gltf import WEIGHT_UNIT, build_glb, fap_label, target_names
-from animate.objseq import obj_topology
-from animate.pipeline import animate
-from animate.sheet import choose_frames
-from animate.video import check_size
+from autofdp.animate.animation import animate
+from autofdp.animate.deform import Deformer
+from autofdp.animate.gltf import WEIGHT_UNIT, build_glb, fap_label, target_names
+from autofdp.animate.objseq import obj_topology
+from autofdp.animate.sheet import choose_frames
+from autofdp.animate.video import check_size
 from autofdp.errors import OutputError
-from autofdp.mesh_io import FaceMesh
+from autofdp.io.mesh import FaceMesh
 
 SHARED_FAP = Path(__file__).resolve().parents[2] / "shared" / "corpus" / "fap"
 SIZE = (96, 64)  # small frames keep the render tests fast; even for yuv420p
@@ -125,9 +125,9 @@ def test_mp4_with_wav_and_xface_file(tmp_path: Path, mesh, rig) -> None:
     if not joy.is_file():
         pytest.skip("../shared corpus not available")
     try:
-        from animate.fapfile import read_fap
+        from autofdp.animate.fapfile import read_fap
     except ImportError:
-        pytest.skip("animate.fapfile not available yet")
+        pytest.skip("autofdp.animate.fapfile not available yet")
     fap = read_fap(joy)
     rate = 8000
     tone = (0.2 * np.sin(2 * np.pi * 440 * np.arange(rate * 10) / rate) * 32767).astype("<i2")
@@ -236,7 +236,7 @@ def test_unwritable_outputs_raise_and_leave_nothing(tmp_path: Path, mesh, rig) -
 
 
 def test_failure_mid_write_leaves_nothing(tmp_path: Path, mesh, rig, monkeypatch) -> None:
-    import animate.objseq as objseq
+    import autofdp.animate.objseq as objseq
 
     calls = {"n": 0}
     real = objseq.format_obj

@@ -1,5 +1,5 @@
-"""Tests for autofdp.facedeftable and autofdp.rotations: the paper's displacement, directions,
-units, sparsity, and the rotational FAPs (eyeballs, head, jaw)."""
+"""Tests for autofdp.rig.facedeftable and autofdp.rig.rotations: the paper's displacement,
+directions, units, sparsity, and the rotational FAPs (eyeballs, head, jaw)."""
 
 from __future__ import annotations
 
@@ -16,11 +16,12 @@ from test_regions import (
     rig_from_vertices,
 )
 
-from autofdp import rotations
-from autofdp.facedeftable import build_tables, faps_of, translation_faps
 from autofdp.fapu import FaceFrame
-from autofdp.regions import RegionBuilder, animation_data
 from autofdp.resources import fap_table
+from autofdp.rig import rotations
+from autofdp.rig.assemble import animation_data
+from autofdp.rig.facedeftable import build_tables, faps_of, translation_faps
+from autofdp.rig.regions import RegionBuilder
 
 
 def apply_tables(vertices: np.ndarray, tables: dict, fapu: dict, values: dict) -> np.ndarray:
@@ -195,7 +196,7 @@ def test_mediapipe_has_no_eyeballs_and_a_note():
     assert "3" in translated["facedeftables"] and "3" not in translated["rotations"]
 
 
-#: FDP vertices of the MakeHuman base mesh (groups autofdp.mesh_io.MAKEHUMAN_FACE_GROUPS), as
+#: FDP vertices of the MakeHuman base mesh (groups autofdp.io.mesh.MAKEHUMAN_FACE_GROUPS), as
 #: ``autofdp label`` placed them, checked by eye on the overview picture; only the points the
 #: head rotation needs.
 MAKEHUMAN_FDPS = {"2.1": 11830, "2.2": 474, "2.3": 493, "2.4": 7179, "2.5": 419, "3.5": 14661,

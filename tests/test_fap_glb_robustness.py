@@ -21,10 +21,10 @@ from conftest import FIXTURE_FACE
 from test_cli import _one_error_line, run_cli
 from test_exports import sphere_mesh, synthetic_rig
 
-from animate.deform import Deformer
-from animate.fapfile import MAX_AU, MAX_FAPU, format_fap, read_fap, write_fap
-from animate.gltf import build_glb, sampler_times
-from animate.video import check_wav
+from autofdp.animate.deform import Deformer
+from autofdp.animate.fapfile import MAX_AU, MAX_FAPU, format_fap, read_fap, write_fap
+from autofdp.animate.gltf import build_glb, sampler_times
+from autofdp.animate.video import check_wav
 from autofdp.errors import AudioError, FapFormatError
 
 DEMO_FAP = FIXTURE_FACE.parent / "demo_talk.fap"
@@ -302,7 +302,7 @@ def test_check_wav_accepts_a_wav_with_extra_chunks(tmp_path):
 
 
 def test_bad_wav_is_found_before_the_render(tmp_path, monkeypatch, sphere):
-    import animate.pipeline as pipeline
+    import autofdp.animate.animation as pipeline
 
     def no_render(*_args, **_kwargs):
         raise AssertionError("rendered before checking the WAV")
@@ -322,7 +322,7 @@ def test_bad_wav_is_found_before_the_render(tmp_path, monkeypatch, sphere):
 
 @pytest.fixture(scope="module")
 def rig_file(tmp_path_factory) -> Path:
-    from autofdp.pipeline import label_to_files
+    from autofdp.workflow import label_to_files
 
     path = tmp_path_factory.mktemp("rig") / "face.rig.json"
     label_to_files(FIXTURE_FACE, path, overview=False)

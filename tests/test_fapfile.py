@@ -1,4 +1,5 @@
-"""Tests of animate.fapfile: the real corpus, every variant, every malformed case, the writer."""
+"""Tests of autofdp.animate.fapfile: the real corpus, every variant, every malformed case, the
+writer."""
 
 from __future__ import annotations
 
@@ -11,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from animate.fapfile import (
+from autofdp.animate.fapfile import (
     FapStream,
     fap_info,
     format_info,

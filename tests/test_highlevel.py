@@ -1,4 +1,5 @@
-"""Tests of animate.highlevel: the bundled profiles, their provenance, and the blend arithmetic."""
+"""Tests of autofdp.animate.highlevel: the bundled profiles, their provenance, and the blend
+arithmetic."""
 
 from __future__ import annotations
 
@@ -9,8 +10,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from animate.fapfile import FapStream, frames_from_profile, read_fap
-from animate.highlevel import ProfileError, bundled_path, expand_highlevel, load_profiles
+from autofdp.animate.fapfile import FapStream, frames_from_profile, read_fap
+from autofdp.animate.highlevel import ProfileError, bundled_path, expand_highlevel, load_profiles
 
 SHARED = Path(__file__).resolve().parents[1].parent / "shared"
 CORPUS = SHARED / "corpus" / "fap"

@@ -82,12 +82,12 @@ def test_a_built_wheel_carries_the_demo_and_the_models(tmp_path):
                    "autofdp/data/demo/astronaut_face.png", "autofdp/data/demo/demo_talk.fap",
                    "autofdp/data/demo/README.md", "autofdp/data/fap_table.csv",
                    "autofdp/models/face_landmark.tflite", "autofdp/models/LICENSE.mediapipe",
-                   "animate/data/expressions.csv", "animate/data/visemes.csv"]:
+                   "autofdp/data/expressions.csv", "autofdp/data/visemes.csv"]:
         assert needed in names, f"{needed} is not in {wheel.name}"
     # Unpacked away from the checkout, the demo's inputs and the models are found and load.
     site = tmp_path / "site"
     zipfile.ZipFile(wheel).extractall(site)
-    code = ("import autofdp.pipeline as p, autofdp.landmarks as l; "
+    code = ("import autofdp.workflow as p, autofdp.detect.landmarks as l; "
             f"assert str(p.DEFAULT_FACE).startswith({str(site)!r}), p.DEFAULT_FACE; "
             "assert p.DEFAULT_FACE.is_file() and p.DEMO_FAP.is_file(); "
             "l.LandmarkDetector(); print('ok')")

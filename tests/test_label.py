@@ -23,7 +23,7 @@ import pytest
 from conftest import CORPUS, FIXTURE_FACE, MESHES, corpus_path, labelled, needs_shared
 
 from autofdp.fapu import FaceFrame
-from autofdp.label import LabelOptions, label_mesh
+from autofdp.label.labeller import LabelOptions, label_mesh
 
 #: MPEG-4 point -> MediaPipe landmark ids whose vertex is the same point, and why.
 CANONICAL_PAIRS = {
@@ -308,8 +308,8 @@ def test_labels_are_the_same_in_another_process():
     2 did not)."""
     code = (
         "import hashlib, json\n"
-        "from autofdp.label import label_mesh\n"
-        "from autofdp.mesh_io import load_mesh\n"
+        "from autofdp.label.labeller import label_mesh\n"
+        "from autofdp.io.mesh import load_mesh\n"
         f"rig = label_mesh(load_mesh({str(FIXTURE_FACE)!r}))\n"
         "print(hashlib.md5(json.dumps(rig['fdp'], sort_keys=True).encode()).hexdigest())\n"
     )

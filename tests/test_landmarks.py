@@ -1,4 +1,4 @@
-"""Tests of autofdp.landmarks on real renders and photos with a geometric ground truth.
+"""Tests of autofdp.detect.landmarks on real renders and photos with a geometric ground truth.
 
 Ground truths:
 * the MediaPipe canonical mesh (``../shared``), whose vertex i IS landmark i, rendered with a
@@ -19,7 +19,7 @@ import cv2
 import numpy as np
 import pytest
 
-from autofdp.landmarks import (
+from autofdp.detect.landmarks import (
     LANDMARK_COUNT,
     FaceLandmarks,
     LandmarkDetector,

@@ -15,8 +15,8 @@ import numpy as np
 import pytest
 
 from autofdp.errors import MeshError
-from autofdp.label import label_mesh
-from autofdp.mesh_io import SOUP_WELD_TOLERANCE, check_surface, load_mesh
+from autofdp.io.mesh import SOUP_WELD_TOLERANCE, check_surface, load_mesh
+from autofdp.label.labeller import label_mesh
 from tests.conftest import FIXTURE_FACE, labelled
 
 EARS = [f"10.{i}" for i in range(1, 11)]
@@ -124,8 +124,8 @@ def test_a_soup_whose_corners_do_not_meet_is_refused(tmp_path):
 
 
 def test_triangle_soup_labels_like_the_plain_face_and_moves_as_one(tmp_path):
-    from animate.deform import Deformer
-    from autofdp.regions import animation_data
+    from autofdp.animate.deform import Deformer
+    from autofdp.rig.assemble import animation_data
 
     plain_mesh, plain = labelled("fixture")
     v, vt, f = _read_obj(FIXTURE_FACE)
@@ -188,7 +188,7 @@ def test_two_faces_side_by_side_label_one_head_and_say_so(tmp_path, caplog):
     second = f + [len(v), len(vt)]
     mesh = load_mesh(_write_obj(tmp_path, "two.obj", np.concatenate([v, v + shift]),
                                 np.concatenate([vt, vt]), np.concatenate([f, second])))
-    with caplog.at_level(logging.WARNING, logger="autofdp.label"):
+    with caplog.at_level(logging.WARNING, logger="autofdp.label.labeller"):
         rig = label_mesh(mesh)
     n = len(v)
     copy = {i: int(e["vertex"]) >= n for i, e in rig["fdp"].items() if not e.get("interior")}

@@ -1,4 +1,4 @@
-"""Tests for autofdp.mesh_io: file-order ids, render mapping, textures, bad input, orientation."""
+"""Tests for autofdp.io.mesh: file-order ids, render mapping, textures, bad input, orientation."""
 
 from __future__ import annotations
 
@@ -14,7 +14,7 @@ import trimesh
 from PIL import Image
 
 from autofdp.errors import MeshError
-from autofdp.mesh_io import (
+from autofdp.io.mesh import (
     MAKEHUMAN_FACE_GROUPS,
     SUPPORTED_EXTENSIONS,
     FaceMesh,

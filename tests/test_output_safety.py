@@ -19,8 +19,8 @@ from conftest import FIXTURE_FACE, labelled
 
 from autofdp.cli import main
 from autofdp.errors import OutputError
-from autofdp.pipeline import add_animation_data
-from autofdp.rig import write_rig
+from autofdp.io.rigfile import write_rig
+from autofdp.workflow import add_animation_data
 
 DEMO = FIXTURE_FACE.parent
 FAP = DEMO / "demo_talk.fap"
@@ -141,35 +141,35 @@ def test_outputs_that_clobber_each_other_or_inputs_are_refused(work, capsys, fla
 # ------------------------------------------------------------------ nothing half-written
 def test_a_failure_in_a_late_output_leaves_none_of_them(work, capsys, monkeypatch):
     # The GLB is written last; when it fails the MP4 and the sheet must not appear either.
-    import animate.pipeline
+    import autofdp.animate.animation
 
     def fail(*_args, **_kwargs):
         raise OutputError("simulated failure of the GLB writer")
 
-    monkeypatch.setattr(animate.pipeline, "write_glb", fail)
+    monkeypatch.setattr(autofdp.animate.animation, "write_glb", fail)
     _refused(capsys, _animate(work, "-o", str(work / "v.mp4"), "--glb", str(work / "v.glb"),
                               "--frames-dir", str(work / "frames")), work, "simulated")
 
 
 def test_label_that_fails_on_its_pictures_leaves_no_rig(work, capsys, monkeypatch):
-    import autofdp.overview
+    import autofdp.render.overview
 
     def fail(*_args, **_kwargs):
         raise OutputError("simulated failure of the overview")
 
-    monkeypatch.setattr(autofdp.overview, "draw_overview", fail)
+    monkeypatch.setattr(autofdp.render.overview, "draw_overview", fail)
     _refused(capsys, ["label", str(work / "astronaut_face.obj"), "-o",
                       str(work / "new.rig.json"), "-q"], work, "simulated")
 
 
 def test_an_exception_before_the_first_frame_leaves_no_temporary_file(work, capsys, monkeypatch):
-    import autofdp.render
+    import autofdp.render.renderer
 
     class Broken:
         def __init__(self, *args, **kwargs):
             raise OutputError("simulated renderer failure")
 
-    monkeypatch.setattr(autofdp.render, "Renderer", Broken)
+    monkeypatch.setattr(autofdp.render.renderer, "Renderer", Broken)
     _refused(capsys, _animate(work, "-o", str(work / "v.mp4")), work, "simulated")
 
 

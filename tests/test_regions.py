@@ -1,4 +1,5 @@
-"""Tests for autofdp.geodesic and autofdp.regions: distances, the paper's weights, barriers.
+"""Tests for autofdp.geometry.geodesic and autofdp.rig.regions: distances, the paper's weights,
+barriers.
 
 The corpus helpers at the top (mesh loading in file order, ground-truth rigs) are shared with
 tests/test_facedeftable.py and benchmarks/bench_regions.py.
@@ -16,16 +17,11 @@ import trimesh
 from conftest import closed_boundary_loops
 
 from autofdp.fapu import face_frame, measure_fapu
-from autofdp.geodesic import GeodesicSolver
-from autofdp.regions import (
-    BARRIERS,
-    RegionBuilder,
-    animation_data,
-    default_radius,
-    falloff_weights,
-    rebuild_fdp,
-)
+from autofdp.geometry.geodesic import GeodesicSolver
 from autofdp.resources import fdp_points, read_table
+from autofdp.rig.assemble import animation_data, rebuild_fdp
+from autofdp.rig.falloff import falloff_weights
+from autofdp.rig.regions import BARRIERS, RegionBuilder, default_radius
 
 SHARED = Path(__file__).resolve().parents[1].parent / "shared"
 CORPUS = SHARED / "corpus" / "meshes"
@@ -437,7 +433,7 @@ def test_left_right_separation(name):
 @pytest.mark.parametrize("name", list(CORPUS_MESHES))
 def test_regions_stay_on_their_component_and_weights_are_valid(name):
     builder, regions = corpus_regions(name)
-    from autofdp.rotations import components
+    from autofdp.rig.rotations import components
 
     labels = components(builder)
     for fdp, region in regions.items():

@@ -9,9 +9,9 @@ import trimesh
 from conftest import FIXTURE_FACE
 from PIL import Image
 
-from autofdp.mesh_io import load_mesh
-from autofdp.raycast import SurfaceCaster
-from autofdp.render import VIDEO_SETTINGS, Camera, Renderer, framing_camera, look_at
+from autofdp.io.mesh import load_mesh
+from autofdp.render.raycast import SurfaceCaster
+from autofdp.render.renderer import VIDEO_SETTINGS, Camera, Renderer, framing_camera, look_at
 
 
 def _camera(size: int = 64) -> Camera:

@@ -1,9 +1,9 @@
-"""Tests for autofdp.review_model: a session of edits, undo/redo, save, reload, --keep-manual.
+"""Tests for autofdp.review.model: a session of edits, undo/redo, save, reload, --keep-manual.
 
 The rig is a ground-truth rig of the project's own demo face (vertex i < 468 of
 ``autofdp/data/demo/astronaut_face.obj`` is MediaPipe landmark i, so
 ``autofdp/data/fdp_landmarks.csv`` gives the FDPs exactly) with real regions and FaceDefTables
-from :mod:`autofdp.regions`; it does not depend on the landmark detector.
+from :mod:`autofdp.rig.regions`; it does not depend on the landmark detector.
 tests/test_review_window.py uses the same helper.
 """
 
@@ -17,13 +17,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from autofdp.facedeftable import faps_of
 from autofdp.fapu import face_frame, measure_fapu
-from autofdp.mesh_io import FaceMesh, load_mesh
-from autofdp.pipeline import keep_manual_fdps
+from autofdp.io.mesh import FaceMesh, load_mesh
+from autofdp.io.rigfile import dumps_rig, read_rig
 from autofdp.resources import fap_table, fdp_points, read_table
-from autofdp.review_model import LOW_CONFIDENCE, ReviewModel, fapu_value, fdp_sort_key
-from autofdp.rig import dumps_rig, read_rig
+from autofdp.review.model import LOW_CONFIDENCE, ReviewModel, fapu_value, fdp_sort_key
+from autofdp.rig.facedeftable import faps_of
+from autofdp.workflow import keep_manual_fdps
 
 FIXTURE = Path(__file__).resolve().parents[1] / "autofdp" / "data" / "demo" / "astronaut_face.obj"
 #: Labelled with a low confidence (red), a middling one (amber); left missing (placeable).
@@ -38,7 +38,7 @@ def _fixture_mesh() -> FaceMesh:
 @cache
 def _fixture_rig_text() -> str:
     """The ground-truth rig of the fixture face as rig-file text (built once per session)."""
-    from autofdp.regions import animation_data
+    from autofdp.rig.assemble import animation_data
 
     mesh = _fixture_mesh()
     v = mesh.vertices
@@ -379,7 +379,7 @@ def test_edits_need_a_selection_and_valid_values(opened):
 
 
 def test_builder_is_injected_and_made_once_lazily(opened):
-    """Dependency injection: a fake builder and rebuild stand in for autofdp.regions."""
+    """Dependency injection: a fake builder and rebuild stand in for autofdp.rig.regions."""
     model, path = opened
     made, calls = [], []
 

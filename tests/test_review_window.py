@@ -1,4 +1,4 @@
-"""Tests for autofdp.review_window: the controller without a display, the real window under Xvfb.
+"""Tests for autofdp.review.window: the controller without a display, the real window under Xvfb.
 
 The window tests start their own Xvfb (``-displayfd`` picks a free display) and run the window in
 a subprocess with a hard timeout, so a crash or a hang of the GL stack cannot take pytest down.
@@ -26,8 +26,9 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from autofdp.review_model import ReviewModel
-from autofdp.review_window import (
+from autofdp.io.rigfile import read_rig
+from autofdp.review.model import ReviewModel
+from autofdp.review.window import (
     BINDINGS,
     SHIFT,
     ReviewController,
@@ -37,7 +38,6 @@ from autofdp.review_window import (
     pixel_ray,
     project_points,
 )
-from autofdp.rig import read_rig
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from test_review_model import MISSING, write_fixture_rig  # noqa: E402
@@ -72,7 +72,7 @@ def test_every_binding_names_an_action_and_help_lists_them(controller):
 
 
 def test_key_lookup_respects_modifiers():
-    from autofdp.review_window import CTRL
+    from autofdp.review.window import CTRL
 
     assert ReviewWindow.binding_for(ord("Z"), CTRL).action == "undo"
     assert ReviewWindow.binding_for(ord("Z"), CTRL | SHIFT).action == "redo"
@@ -147,7 +147,7 @@ def test_pixel_ray_inverts_projection():
 
 def test_no_display_is_a_clear_error(monkeypatch):
     from autofdp.errors import AutofdpError
-    from autofdp.review_window import _check_display
+    from autofdp.review.window import _check_display
 
     monkeypatch.delenv("DISPLAY", raising=False)
     monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
@@ -232,7 +232,7 @@ SESSION = textwrap.dedent('''
     import json, subprocess, sys
     from pathlib import Path
     import numpy as np
-    from autofdp.review_window import SHIFT, open_review
+    from autofdp.review.window import SHIFT, open_review
 
     mesh, rig, out, mode = Path(sys.argv[1]), Path(sys.argv[2]), Path(sys.argv[3]), sys.argv[4]
     extra = sys.argv[5] if len(sys.argv) > 5 else ""

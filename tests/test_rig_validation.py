@@ -4,7 +4,8 @@ mesh with moved vertices runs with a warning (issue 10: never lose or garble a u
 Each bad rig is a real rig of the bundled face (labelled once per session by conftest's
 ``labelled("fixture")``, plus its regions, FaceDefTables and rotations) with one value broken
 the way a hand edit or another tool breaks it. Every case is checked through the Python API
-(:func:`autofdp.rig.read_rig`, ``animate.pipeline.animate``) and through the command line.
+(:func:`autofdp.io.rigfile.read_rig`, ``autofdp.animate.animation.animate``) and through the
+command line.
 """
 
 from __future__ import annotations
@@ -23,14 +24,14 @@ import numpy as np
 import pytest
 from conftest import FIXTURE_FACE, labelled
 
-import autofdp.rig
-from animate.fapfile import read_fap
-from animate.pipeline import animate
+import autofdp.io.rigfile
+from autofdp.animate.animation import animate
+from autofdp.animate.fapfile import read_fap
 from autofdp.cli import main
 from autofdp.errors import RigError
-from autofdp.mesh_io import load_mesh
-from autofdp.pipeline import DEMO_FAP, add_animation_data
-from autofdp.rig import dumps_rig, read_rig, write_rig
+from autofdp.io.mesh import load_mesh
+from autofdp.io.rigfile import dumps_rig, read_rig, write_rig
+from autofdp.workflow import DEMO_FAP, add_animation_data
 
 N = 2121  # vertices of the bundled face: valid ids are 0..2120
 
@@ -48,7 +49,7 @@ def rig() -> dict:
 @pytest.fixture(autouse=True)
 def _fresh_warnings(monkeypatch) -> None:
     """The once-per-process warnings start afresh in every test."""
-    monkeypatch.setattr(autofdp.rig, "_WARNED", set(), raising=False)
+    monkeypatch.setattr(autofdp.io.rigfile, "_WARNED", set(), raising=False)
 
 
 def _set(path: tuple, value):
@@ -240,8 +241,8 @@ def test_the_real_rig_is_valid(tmp_path: Path, rig: dict) -> None:
 
 def test_the_rig_records_the_topology(rig: dict) -> None:
     faces = load_mesh(FIXTURE_FACE).faces  # file-order triangles, file vertex ids
-    assert rig["mesh"]["topology"] == autofdp.rig.topology_sha256(faces)
-    assert autofdp.rig.topology_sha256(faces[::-1]) != rig["mesh"]["topology"]
+    assert rig["mesh"]["topology"] == autofdp.io.rigfile.topology_sha256(faces)
+    assert autofdp.io.rigfile.topology_sha256(faces[::-1]) != rig["mesh"]["topology"]
 
 
 @pytest.mark.parametrize("case", ["fapu is a list", "radians_per_unit a string", "ES0 infinite",
@@ -278,7 +279,7 @@ def test_other_topology_is_refused(tmp_path: Path, rig: dict) -> None:
     mesh = load_mesh(_copy_face(tmp_path, _permuted_obj()))
     assert len(mesh.vertices) == N  # the count alone would accept it
     with pytest.raises(RigError, match="other faces or another vertex order") as caught:
-        autofdp.rig.check_mesh_matches(read_rig(path), mesh, str(path))
+        autofdp.io.rigfile.check_mesh_matches(read_rig(path), mesh, str(path))
     assert str(caught.value).startswith(f"{path}: ") and "autofdp label" in str(caught.value)
     with pytest.raises(RigError, match="another vertex order"):
         animate(mesh, rig, read_fap(DEMO_FAP), sheet=tmp_path / "sheet.png")
@@ -286,9 +287,9 @@ def test_other_topology_is_refused(tmp_path: Path, rig: dict) -> None:
 
 def test_moved_vertices_run_with_one_warning(tmp_path: Path, rig: dict, caplog) -> None:
     mesh = load_mesh(_copy_face(tmp_path, _moved_obj()))
-    caplog.set_level(logging.WARNING, logger="autofdp.rig")
-    autofdp.rig.check_mesh_matches(rig, mesh, "face.rig.json")
-    autofdp.rig.check_mesh_matches(rig, mesh, "rig")  # the CLI's load, then animate(): one
+    caplog.set_level(logging.WARNING, logger="autofdp.io.rigfile")
+    autofdp.io.rigfile.check_mesh_matches(rig, mesh, "face.rig.json")
+    autofdp.io.rigfile.check_mesh_matches(rig, mesh, "rig")  # the CLI's load, then animate(): one
     assert [r.getMessage() for r in caplog.records] == [
         f"face.rig.json: {mesh.path} is not the file this rig was labelled from: same faces and "
         "vertex ids, other positions; animating it with the FAPU and regions measured on the "
@@ -299,8 +300,8 @@ def test_moved_vertices_run_with_one_warning(tmp_path: Path, rig: dict, caplog) 
 def test_a_rig_from_before_the_topology_hash(tmp_path: Path, rig: dict, caplog) -> None:
     old = copy.deepcopy(rig)
     del old["mesh"]["topology"]
-    caplog.set_level(logging.WARNING, logger="autofdp.rig")
-    check = autofdp.rig.check_mesh_matches
+    caplog.set_level(logging.WARNING, logger="autofdp.io.rigfile")
+    check = autofdp.io.rigfile.check_mesh_matches
     check(old, load_mesh(FIXTURE_FACE), "old.rig.json")  # the same file: silent
     assert caplog.records == []
     check(old, load_mesh(_copy_face(tmp_path, _moved_obj())), "old.rig.json")
@@ -312,7 +313,7 @@ def test_another_vertex_count_says_both_counts(tmp_path: Path, rig: dict) -> Non
     other["mesh"]["vertices"] = 5000
     other["mesh"]["sha256"] = "0" * 64
     with pytest.raises(RigError, match=f"a mesh of 5000 vertices, .* has {N}; relabel"):
-        autofdp.rig.check_mesh_matches(other, load_mesh(FIXTURE_FACE), "face.rig.json")
+        autofdp.io.rigfile.check_mesh_matches(other, load_mesh(FIXTURE_FACE), "face.rig.json")
 
 
 # ----------------------------------------------------------------------------------------------
@@ -383,7 +384,7 @@ def test_cli_animates_moved_vertices_with_one_warning(tmp_path: Path, rig: dict)
     code, _, stderr = _animate_cli(mesh, rig_path, "-q")
     line = _one_line(stderr)
     assert code == 0
-    assert line.startswith(f"autofdp.rig: {rig_path}: {mesh} is not the file this rig was "
+    assert line.startswith(f"autofdp.io.rigfile: {rig_path}: {mesh} is not the file this rig was "
                            "labelled from: same faces and vertex ids")
     assert (tmp_path / "out.mp4").stat().st_size > 0
     assert {p: _sha(p) for p in inputs} == inputs

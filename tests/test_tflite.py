@@ -13,9 +13,9 @@ import cv2
 import numpy as np
 import pytest
 
-from autofdp.landmarks import _MODEL_IO, _MODELS, LandmarkDetector
+from autofdp.detect.landmarks import _MODEL_IO, _MODELS, LandmarkDetector
+from autofdp.detect.tflite import EngineError, engine_candidates, load_tflite
 from autofdp.resources import model_path
-from autofdp.tflite import EngineError, engine_candidates, load_tflite
 
 
 @pytest.mark.parametrize("model", sorted(_MODELS))

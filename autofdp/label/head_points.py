@@ -1,0 +1,163 @@
+"""Feature points the face detector does not see: ears (10.x), skull (11.4-11.6), pivot (7.1).
+
+They come from the mesh's shape in the face frame (x = face's left, y up, z forward, lengths in
+ES0), with low confidence, and only where the mesh has the part: a face mask has no ears and no
+back of the head, so those points are reported missing with the reason.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+
+from autofdp.label.fdp_map import FdpEstimate
+
+#: Confidence of points placed by these geometric rules (a reviewer should check them).
+GEOMETRY_CONFIDENCE = 0.35
+
+
+#: Spacing of the grid of rays cast at the side of the head to find an ear, in ES0.
+EAR_GRID = 0.02
+
+#: Cast ``(origins (n, 3), direction (3,)) -> (points (n, 3), nan where missed; on_rim (n,))``,
+#: all in the face frame; ``on_rim`` marks hits on a triangle at an open border of the mesh.
+Cast = Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]
+
+
+def _ear_points(
+    cast: Cast, side: float, fdp: dict[str, np.ndarray], es0: float
+) -> dict[str, np.ndarray] | str:
+    """Ear points on one side (``side`` = +1 for the face's left) or the reason there are none.
+
+    The ear is the part of the head that sticks out sideways between the brow and the nose
+    base, behind the eyes. Rays on a regular grid (:data:`EAR_GRID`) come in from that side;
+    the ear is where they stop within 0.12 ES0 of the outermost hit. A grid, not the mesh's
+    vertices, so that neither the mesh's density (a decimated copy) nor which vertex is
+    extreme (a flat stretch, under the slightest turn) moves the points; extremes are the
+    mean of the hits within one grid step of them.
+    """
+    eye_y = fdp["3.5"][1] if "3.5" in fdp else 0.0
+    nose_y = fdp["9.15"][1] if "9.15" in fdp else eye_y - 0.75 * es0
+    eye_z = fdp["3.7"][2] if "3.7" in fdp else 0.0
+    ys = np.arange(nose_y - 0.6 * es0, eye_y + 0.5 * es0, EAR_GRID * es0)
+    zs = np.arange(eye_z - 2.6 * es0, eye_z - 0.6 * es0, EAR_GRID * es0)
+    yy, zz = np.meshgrid(ys, zs, indexing="ij")
+    origins = np.stack([np.full(yy.size, 4.0 * side * es0), yy.ravel(), zz.ravel()], axis=1)
+    hits, on_rim = cast(origins, np.array([-side, 0.0, 0.0]))
+    found = np.isfinite(hits).all(axis=1) & (side * np.nan_to_num(hits[:, 0]) > 0.9 * es0)
+    if found.sum() < 10:
+        return "mesh has no ears (no surface beside and behind the eyes)"
+    x = side * hits[found, 0]
+    outer = np.flatnonzero(found)[x > x.max() - 0.12 * es0]
+    p = hits[outer]
+    # A face mask's open border can reach beside and behind the eyes too; an ear is surface.
+    if on_rim[outer].mean() > 0.3:
+        return "mesh has no ears (its surface ends at an open border beside the face)"
+    if p[:, 1].max() - p[:, 1].min() < 0.3 * es0:
+        return "mesh has no ears (the side of the head is flat)"
+    step = 1.5 * EAR_GRID * es0
+
+    def extreme(points: np.ndarray, axis: int, sign: float) -> np.ndarray:
+        value = sign * points[:, axis]
+        return points[value > value.max() - step].mean(axis=0)
+
+    def ear(depth: float) -> np.ndarray:
+        """(top, back, bottom, lower, upper) of the part within ``depth`` of the outermost."""
+        p = hits[np.flatnonzero(found)[x > x.max() - depth * es0]]
+        top, bottom, back = extreme(p, 1, 1.0), extreme(p, 1, -1.0), extreme(p, 2, -1.0)
+        # Contact points: where the ear's front edge meets the head, at the top and the
+        # bottom of its height: the most forward part of the ear in its upper and its lower
+        # third. (The least lateral vertex at those heights jumped onto the cheek between a
+        # mesh and its rotated copy.)
+        height = top[1] - bottom[1]
+        upper = extreme(p[p[:, 1] > top[1] - height / 3], 2, 1.0)
+        lower = extreme(p[p[:, 1] < bottom[1] + height / 3], 2, 1.0)
+        return np.stack([top, back, bottom, lower, upper])
+
+    # Where the ear's outline is cut moves as the outermost hit moves: averaged over cuts
+    # 0.08-0.16 ES0 deep, the points move smoothly.
+    top, back, bottom, lower, upper = np.mean([ear(d) for d in (0.08, 0.1, 0.12, 0.14, 0.16)],
+                                              axis=0)
+    if side > 0:
+        return {"10.1": top, "10.3": back, "10.5": bottom, "10.7": lower, "10.9": upper}
+    return {"10.2": top, "10.4": back, "10.6": bottom, "10.8": lower, "10.10": upper}
+
+
+def head_points(
+    face_vertices: np.ndarray,
+    rim: np.ndarray,
+    fdp: dict[str, np.ndarray],
+    es0: float,
+    cast: Cast,
+) -> tuple[dict[str, FdpEstimate], dict[str, str]]:
+    """Ears, skull and head pivot from the geometry.
+
+    Parameters
+    ----------
+    face_vertices : (n, 3) float
+        Vertices used by faces, in the face frame.
+    rim : (n,) bool
+        The vertices on an open border of the mesh (boundary loops).
+    fdp : dict
+        Points already labelled, face frame.
+    es0 : float
+        Eye separation.
+    cast : callable
+        Ray caster in the face frame (:data:`Cast`).
+
+    Returns
+    -------
+    found : dict of FDP id to FdpEstimate (face frame)
+    missing : dict of FDP id to reason
+    """
+    v = face_vertices
+    found: dict[str, FdpEstimate] = {}
+    missing: dict[str, str] = {}
+    for side in (1.0, -1.0):
+        ears = _ear_points(cast, side, fdp, es0)
+        ids = ["10.1", "10.3", "10.5", "10.7", "10.9"] if side > 0 else [
+            "10.2", "10.4", "10.6", "10.8", "10.10"]
+        if isinstance(ears, str):
+            missing.update({i: ears for i in ids})
+        else:
+            for i, p in ears.items():
+                found[i] = FdpEstimate(p, GEOMETRY_CONFIDENCE, "geometry")
+
+    midline = np.abs(v[:, 0]) < 0.08 * es0
+    eye_z = fdp["3.7"][2] if "3.7" in fdp else 0.0
+    behind = v[:, 2] < eye_z - 1.2 * es0
+    has_skull = (midline & behind & (v[:, 1] > 0)).sum() >= 3
+    top_index = np.flatnonzero(midline)[np.argmax(v[midline, 1])] if midline.any() else -1
+    if has_skull and not rim[top_index]:
+        # The crown is flat and the back of the head nearly upright, so their extreme vertices
+        # slide about with the slightest turn of the frame: take the surface where a ray meets
+        # them instead, straight down the middle of the head and straight forward at eye level.
+        # The middle of the head (the midline above the nose), not of a whole body's midline.
+        head = midline & (v[:, 1] > -0.6 * es0)
+        middle_z = 0.5 * (v[head, 2].max() + v[head, 2].min())
+        top, _ = cast(np.array([[0.0, v[:, 1].max() + es0, middle_z]]), np.array([0.0, -1.0, 0.0]))
+        back, _ = cast(np.array([[0.0, 0.0, v[:, 2].min() - es0]]), np.array([0.0, 0.0, 1.0]))
+        for fdp, point in (("11.4", top[0]), ("11.6", back[0])):
+            if np.isfinite(point).all():
+                found[fdp] = FdpEstimate(point, GEOMETRY_CONFIDENCE, "geometry")
+    else:
+        missing["11.4"] = missing["11.6"] = "mesh has no back of the head (a face mask)"
+    missing["11.5"] = "hair thickness needs a separate hair surface; none is labelled"
+
+    # 7.1, top of the spine: inside the neck, below the ear lobes, about a third of the head's
+    # depth in front of its back. Without ears or skull, use typical adult proportions
+    # (the pivot ~1.3 ES0 behind the outer eye corners and ~1.5 ES0 below the eyes).
+    lobes = [found[i].point for i in ("10.5", "10.6") if i in found]
+    if lobes:
+        y = float(np.mean([p[1] for p in lobes])) - 0.3 * es0
+        z = float(np.mean([p[2] for p in lobes])) - 0.1 * es0
+        how = "estimated inside the neck below the ear lobes"
+    else:
+        y = (fdp["3.5"][1] if "3.5" in fdp else 0.0) - 1.5 * es0
+        z = eye_z - 1.3 * es0
+        how = "estimated from typical head proportions (no ears on the mesh)"
+    found["7.1"] = FdpEstimate(
+        np.array([0.0, y, z]), GEOMETRY_CONFIDENCE, "estimated", note=how, interior=True
+    )
+    return found, missing

@@ -1,0 +1,173 @@
+"""The rig's animation entries: regions, FaceDefTables and rotations, built and serialised.
+
+:func:`animation_data` makes every entry of a labelled rig; :func:`rebuild_fdp` remakes one FDP's
+(the review window), leaving the others the rig's own objects so they serialise byte-identically.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+
+import numpy as np
+
+from autofdp.rig import facedeftable, rotations
+from autofdp.rig.falloff import DEFAULT_FALLOFF
+from autofdp.rig.regions import Region, RegionBuilder
+
+# -- rig serialisation --------------------------------------------------------------------------
+
+def round_sig(values: np.ndarray, scale: float, digits: int = 6) -> list:
+    """Round to ``digits`` significant digits of ``scale`` (fixed decimals), as nested lists."""
+    scale = abs(scale) or 1.0
+    decimals = max(0, digits - 1 - int(np.floor(np.log10(scale))))
+    return np.round(np.asarray(values, float), decimals).tolist()
+
+
+def region_entry(region: Region, scale: float) -> dict:
+    """The rig's ``"regions"`` entry of one region (JSON-ready; distances to 6 digits of scale)."""
+    return {
+        "vertex": int(region.vertex),
+        "radius": round_sig(np.array(region.radius), scale),
+        "falloff": region.falloff,
+        "vertices": region.vertices.tolist(),
+        "distances": round_sig(region.distances, scale),
+        "weights": np.round(region.weights, 6).tolist(),
+    }
+
+
+def table_entry(table: facedeftable.FaceDefTable) -> dict:
+    """The rig's ``"facedeftables"`` entry of one table (motion rounded to 1e-6)."""
+    return {
+        "unit": table.unit,
+        "fdp": table.fdp,
+        "vertices": table.vertices.tolist(),
+        "motion": (np.round(table.motion, 6) + 0.0).tolist(),
+    }
+
+
+def animation_data(vertices: np.ndarray, faces: np.ndarray, rig: Mapping, *,
+                   falloff: str = DEFAULT_FALLOFF, barriers: bool = True,
+                   jaw: str = rotations.DEFAULT_JAW,
+                   progress: Callable[[int, int], None] | None = None,
+                   builder: RegionBuilder | None = None) -> dict:
+    """The rig's ``"regions"``, ``"facedeftables"`` and ``"rotations"`` entries.
+
+    Parameters
+    ----------
+    vertices : (n, 3) float
+        Mesh coordinates, file order.
+    faces : (m, 3) int
+        Triangles.
+    rig : dict
+        A labelled rig (``"fdp"``, ``"frame"``, ``"fapu"``).
+    falloff, barriers : see :class:`RegionBuilder`.
+    jaw : str
+        ``"rotation"`` (FAP 3 rotates the jaw about its hinge) or ``"translation"`` (the paper:
+        FAP 3 is a FaceDefTable of the chin region); see :mod:`autofdp.rig.rotations`.
+    progress : callable, optional
+        ``(done, total)`` per region.
+    builder : RegionBuilder, optional
+        Reuse a builder (the review GUI keeps one for :func:`rebuild_fdp`).
+
+    Returns
+    -------
+    dict
+        ``{"regions": {fdp: ...}, "facedeftables": {"3": ...}, "rotations": {"23": ...},
+        "animation_notes": {"eyeballs": str, "head": str, "jaw": str}}``, lists and floats only.
+    """
+    if builder is None:
+        builder = RegionBuilder(vertices, faces, rig, falloff=falloff, barriers=barriers)
+    regions = builder.build_all(progress)
+    exclude = {3} if jaw == "rotation" else set()
+    tables = facedeftable.build_tables(regions, rig, exclude=exclude)
+    rots = rotations.build_rotations(builder.vertices, builder.solver.faces, rig, regions,
+                                     jaw=jaw, builder=builder)
+    scale = float(rig["fapu"]["ES0"])
+    notes = rots.pop("notes", {})
+    notes.update(builder.notes)
+    return {
+        "regions": {k: region_entry(r, scale) for k, r in regions.items()},
+        "facedeftables": {str(k): table_entry(t) for k, t in sorted(tables.items())},
+        "rotations": rotations_entry(rots, scale),
+        "animation_notes": dict(notes),
+    }
+
+
+def rebuild_fdp(builder: RegionBuilder, rig: Mapping, fdp_id: str,
+                radius: float | None = None) -> dict:
+    """Rebuild one FDP's region and the tables and rotations of the FAPs it drives.
+
+    The FDP's vertex is read from ``rig["fdp"]`` (it may have moved since the builder was made);
+    the builder's barriers (cut lines) are kept, so every other entry stays exactly as it was.
+
+    Parameters
+    ----------
+    builder : RegionBuilder
+        The builder of the rig's mesh.
+    rig : dict
+        The rig, with ``"regions"``, ``"facedeftables"`` and ``"rotations"`` entries.
+    fdp_id : str
+        Feature point to rebuild.
+    radius : float, optional
+        New radius, mesh units; default the one stored in the rig's region, else
+        :func:`default_radius`.
+
+    Returns
+    -------
+    dict
+        New ``{"regions", "facedeftables", "rotations"}``: the unchanged entries are the rig's own
+        objects, so they serialise byte-identically.
+    """
+    builder.rig = rig
+    regions = dict(rig.get("regions", {}))
+    tables = dict(rig.get("facedeftables", {}))
+    rots = dict(rig.get("rotations", {}))
+    if radius is None and fdp_id in regions:
+        radius = float(regions[fdp_id]["radius"])
+    if fdp_id not in rig["fdp"]:
+        regions.pop(fdp_id, None)
+        for fap in facedeftable.faps_of(fdp_id):
+            tables.pop(str(fap), None)
+        return {"regions": regions, "facedeftables": tables, "rotations": rots}
+    region = builder.build(fdp_id, radius)
+    scale = float(rig["fapu"]["ES0"])
+    regions[fdp_id] = region_entry(region, scale)
+    # FAP 3 is a rotation entry when the rig was built with the jaw hinge.
+    jaw = "rotation" if "3" in rots else "translation"
+    exclude = {3} if jaw == "rotation" else set()
+    new_tables = facedeftable.build_tables({fdp_id: region}, rig, exclude=exclude)
+    for fap in facedeftable.faps_of(fdp_id):
+        if fap in new_tables:
+            tables[str(fap)] = table_entry(new_tables[fap])
+        else:
+            tables.pop(str(fap), None)
+    driven = [str(f) for f in rotations.rotation_faps_of(fdp_id)]
+    if driven:
+        full = rotations.build_rotations(builder.vertices, builder.solver.faces, rig,
+                                         {fdp_id: region}, jaw=jaw, builder=builder)
+        fresh = rotations_entry(full, scale)
+        for key in driven:
+            if key in fresh:
+                rots[key] = fresh[key]
+            else:
+                rots.pop(key, None)
+    return {"regions": regions, "facedeftables": tables, "rotations": rots}
+
+
+def rotations_entry(rotations: Mapping, scale: float) -> dict:
+    """JSON-ready copy of :func:`build_rotations`' output (positions to 6 digits of ``scale``)."""
+    out: dict = {}
+    for key, entry in rotations.items():
+        if key == "notes":
+            out[key] = dict(entry)
+            continue
+        out[key] = {
+            "fdp": entry["fdp"],
+            "kind": entry["kind"],
+            "center": round_sig(entry["center"], scale),
+            "axis": (np.round(entry["axis"], 9) + 0.0).tolist(),
+            "radians_per_unit": float(f"{entry['radians_per_unit']:.6g}"),
+            "vertices": np.asarray(entry["vertices"]).tolist(),
+            "weights": np.round(entry["weights"], 6).tolist(),
+        }
+    return out

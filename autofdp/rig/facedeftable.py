@@ -1,0 +1,195 @@
+"""FaceDefTables: per translational FAP, the motion factor of every vertex it moves.
+
+Jiang, Pu and Zhang (2005, section 2.2 step 4): the motion factor of vertex i for a FAP is the
+FAP's direction (MPEG-4 Table C-1, ``autofdp/data/fap_table.csv``) times the vertex's weight in
+the region of the FAP's feature point. The direction is given in the face frame (x the face's left,
+y up, z forward) and stored here in mesh coordinates. A FAP of value v displaces vertex i by
+``v * rig["fapu"][table.unit + "0"] / 1024 * motion_i`` (docs/design.md).
+
+The paper's text computes open_jaw's (FAP 3) displacement with MW0; Table C-1 gives open_jaw in
+MNS, and we follow the table.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Collection, Mapping
+from dataclasses import dataclass
+from functools import cache
+
+import numpy as np
+
+from autofdp.fapu import FaceFrame
+from autofdp.resources import fap_table
+
+logger = logging.getLogger(__name__)
+
+
+@dataclass
+class FaceDefTable:
+    """The sparse motion factors of one translational FAP.
+
+    Attributes
+    ----------
+    fap : int
+        FAP number (3-68).
+    unit : str
+        Table C-1's unit of the FAP (``"MNS"``, ``"MW"``, ``"ES"``, ``"ENS"``, ``"IRISD"``): a
+        value v moves by ``v * rig["fapu"][unit + "0"] / 1024`` times the motion.
+    fdp : str
+        The feature point the FAP moves.
+    vertices : (k,) int64
+        File-order vertex ids, the FDP's vertex first.
+    motion : (k, 3) float64
+        Motion factor per vertex, mesh coordinates: unit direction times weight (the FDP's row is
+        the unit direction itself).
+    """
+
+    fap: int
+    unit: str
+    fdp: str
+    vertices: np.ndarray
+    motion: np.ndarray
+
+
+@cache
+def translation_faps() -> dict[int, tuple[str, str, tuple[float, float, float]]]:
+    """Translational FAPs of Table C-1: ``{fap: (fdp, unit, face-frame direction)}``."""
+    out = {}
+    for fap, row in fap_table().items():
+        if row["kind"] != "translation":
+            continue
+        direction = (float(row["dx"]), float(row["dy"]), float(row["dz"]))
+        out[fap] = (row["fdp"], row["unit"], direction)
+    return out
+
+
+def faps_of(fdp_id: str) -> list[int]:
+    """The translational FAPs that move feature point ``fdp_id``, ascending."""
+    return sorted(f for f, (fdp, _, _) in translation_faps().items() if fdp == fdp_id)
+
+
+def build_table(fap: int, region_vertices: np.ndarray, weights: np.ndarray,
+                frame: FaceFrame) -> FaceDefTable:
+    """The FaceDefTable of one FAP from its FDP's region.
+
+    Parameters
+    ----------
+    fap : int
+        A translational FAP number.
+    region_vertices : (k,) int
+        The region's vertex ids, FDP first.
+    weights : (k,) float
+        The region's weights in (0, 1].
+    frame : FaceFrame
+        The rig's face frame.
+    """
+    fdp, unit, direction = translation_faps()[fap]
+    axis = frame.to_mesh_direction(np.array(direction))
+    axis = axis / np.linalg.norm(axis)
+    motion = np.asarray(weights, float)[:, None] * axis[None, :]
+    return FaceDefTable(fap=fap, unit=unit, fdp=fdp,
+                        vertices=np.asarray(region_vertices, np.int64), motion=motion)
+
+
+def build_tables(regions: Mapping, rig: Mapping, *,
+                 exclude: Collection[int] = ()) -> dict[int, FaceDefTable]:
+    """FaceDefTables of every translational FAP whose feature point has a region.
+
+    Parameters
+    ----------
+    regions : mapping of str to Region
+        :class:`autofdp.rig.regions.Region` per FDP id.
+    rig : dict
+        The rig (``"frame"``, ``"fdp"``).
+    exclude : collection of int
+        FAPs not to tabulate (FAP 3 when the jaw is a rotation, :mod:`autofdp.rig.rotations`).
+
+    Returns
+    -------
+    dict of int to FaceDefTable
+        FAPs whose FDP is missing from the rig (or has no region) are absent.
+    """
+    frame = FaceFrame.from_dict(rig["frame"])
+    labelled = rig.get("fdp", {})
+    out = {}
+    for fap, (fdp, _, _) in translation_faps().items():
+        if fap in exclude or fdp not in regions or fdp not in labelled:
+            continue
+        region = regions[fdp]
+        out[fap] = build_table(fap, region.vertices, region.weights, frame)
+    logger.debug("%d FaceDefTables", len(out))
+    return out
+
+
+def blend_weights(tables: Mapping, fdp_vertex: Mapping[str, int], n_vertices: int,
+                  vertices: np.ndarray | None = None) -> dict[str, np.ndarray]:
+    """Per-table scale factors that make overlapping regions blend instead of adding up.
+
+    The paper's motion factors (direction x weight) are kept in the rig; played as they are,
+    two regions that move the same way add up where they overlap. On lips joined by triangles
+    the inner and outer lip points (2.4 and 8.3, 2.2 and 8.1...) sit a millimetre apart, and a
+    joy frame, which sets both FAPs of each pair alike, moves the mouth corner twice as far as
+    either FAP says. So, for the tables that share a unit and a direction (a "group"):
+
+    * each FAP-driven FDP's own vertex is moved by its own FAPs only (factor 0 in every other
+      table), so every driven FDP moves exactly ``value x FAPU / 1024`` along its directions,
+      as the paper has it;
+    * elsewhere, where the group's weights sum to more than 1, each is divided by the sum, so
+      equal values move the overlap by that value, not by its multiple.
+
+    Parameters
+    ----------
+    tables : mapping of str to dict
+        The rig's ``"facedeftables"`` (``"unit"``, ``"fdp"``, ``"vertices"``, ``"motion"``).
+    fdp_vertex : mapping of str to int
+        Each labelled FDP's vertex.
+    n_vertices : int
+    vertices : (n, 3) float, optional
+        Neutral positions. When given, a vertex at exactly an FDP vertex's position (a copy of
+        it in a welded triangle soup, :func:`autofdp.io.mesh.check_surface`) counts as that
+        FDP's vertex, so that the copies move as one.
+
+    Returns
+    -------
+    dict of str to (k,) float
+        For each table key, the factor of each of its rows, in (0, 1].
+    """
+    directions = {fap: direction for fap, (_, _, direction) in translation_faps().items()}
+    groups: dict[tuple, list[str]] = {}
+    for key, table in tables.items():
+        group = (table.get("unit"), directions.get(int(key), (0.0, 0.0, 0.0)))
+        groups.setdefault(group, []).append(key)
+    owners = {fdp_vertex[t["fdp"]]: t["fdp"] for t in tables.values() if t.get("fdp") in fdp_vertex}
+    owner_ids = np.fromiter(owners, np.int64, len(owners))
+    # own[i]: the FDP vertex standing for vertex i (itself, or the FDP vertex it is a copy of)
+    own_of = np.arange(n_vertices)
+    if vertices is not None and len(owner_ids) and tables:
+        ids = np.unique(np.concatenate([np.asarray(t["vertices"], np.int64)
+                                        for t in tables.values()] + [owner_ids]))
+        _, group = np.unique(np.asarray(vertices, float)[ids], axis=0, return_inverse=True)
+        group = group.ravel()
+        head = np.full(group.max() + 1, -1, np.int64)
+        is_owner = np.isin(ids, owner_ids)
+        head[group[is_owner]] = ids[is_owner]
+        copy = head[group] >= 0
+        own_of[ids[copy]] = head[group[copy]]
+    factors: dict[str, np.ndarray] = {}
+    for keys in groups.values():
+        total = np.zeros(n_vertices)
+        weights = {}
+        for key in keys:
+            ids = np.asarray(tables[key]["vertices"], np.int64)
+            w = np.linalg.norm(np.asarray(tables[key]["motion"], float), axis=1)
+            weights[key] = (ids, w)
+            np.add.at(total, ids, w)
+        for key in keys:
+            ids, w = weights[key]
+            factor = 1.0 / np.maximum(1.0, total[ids])
+            own = fdp_vertex.get(tables[key].get("fdp"), -1)
+            anchored = np.isin(own_of[ids], owner_ids)
+            factor[anchored] = 0.0
+            mine = own_of[ids] == own
+            factor[mine] = 1.0 / np.maximum(w[mine], 1e-12)  # the FDP row moves by exactly 1
+            factors[key] = factor
+    return factors

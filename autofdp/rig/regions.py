@@ -1,0 +1,577 @@
+"""Influence regions: the vertices each feature point drags, and how much.
+
+Jiang, Pu and Zhang (2005, section 2.2 steps 3-4) select by hand, for each FDP, the vertices it
+drags and weight vertex i by ``W_i = 1 - D_i / D_max`` (``D_i`` its distance to the FDP, ``D_max``
+the largest distance in the set). Here the set is grown automatically: every vertex within a
+geodesic radius of the FDP (:mod:`autofdp.geometry.geodesic`), the radius in FAPU from the face's
+own proportions (``autofdp/data/region_radii.csv``). ``D_max`` is, as in the paper, the largest
+distance in the set; the vertex at ``D_max`` has weight 0 and is dropped.
+
+Falloffs (``falloff=``):
+
+* ``"linear"``: the paper's ``W = 1 - D / D_max``.
+* ``"cosine"``: the raised cosine ``W = (1 + cos(pi D / D_max)) / 2`` (as Xface), whose slope is 0
+  at the border, so the displaced surface has no crease where the region ends.
+
+The default is ``"cosine"``: measured on the ICT head (``benchmarks/bench_regions.py``, seven
+regions: lips, corner, brows, nose, lid), the jump of the displacement gradient across the region
+border, as a fraction of the mean gradient inside the region, is 0.36 for the linear falloff and
+0.04 for the cosine (9x smaller); at the FDP itself the linear cone's kink is 1.47 against 0.32.
+
+Barriers. Lips and eyelids part: an upper-lip FDP must never move the lower lip, even where the
+mesh joins the lips with triangles. For each barrier the surface is cut along a line through the
+labelled points (the mouth line ``8.4 -> 2.5 -> 2.7 -> 2.2 -> 2.6 -> 2.4 -> 8.3`` along the inner
+upper-lip contour; each eye ``outer corner -> upper lid midpoint -> inner corner``), found as a
+shortest edge path that prefers boundary edges (so on a mesh with a lip slit the cut follows the
+slit). Graph edges from the path to its lower side are removed (sides told apart by the order of
+the neighbours around each path vertex), so distances go around the ends of the cut. Then a
+two-source race decides, smoothly, which side every nearby vertex belongs to: with ``d_A`` the
+distance (in the cut graph) to the upper side (the path and the upper FDPs) and ``d_B`` to the
+lower side (the path's lower neighbours, the lower contour -- on a mesh with a slit, the slit's
+other edge -- and the lower FDPs), an upper FDP's weights are multiplied
+by ``smoothstep((d_B - d_A) / band)``: exactly 0 on the lower side (``d_B = 0``), 1 on the upper
+side, a smooth fade beyond the mouth corners. Between the corners a guard in the face frame
+backs the race up: an upper FDP's weight is 0 a little below the lower line and a lower FDP's a
+little above the upper line, because where the line is the mouth of a socket (ICT's eye and mouth
+sockets, MakeHuman's eye sockets) the socket lining under the lower lid can be geodesically nearer
+the upper lid's margin. Left-side FDPs are multiplied by a fade from the
+midline plane (face-frame ``x = 0``) to ``x = -band`` and the right-side ones likewise.
+
+Real labelled rigs put some lid points on parts that only touch the skin (ICT's eye-occlusion
+rings share the lid rim's positions, MakeHuman's eyelash helpers hover over the lids, a glTF
+file's UV islands): such a point is stood for on the skin by its nearest skin vertex
+(:meth:`RegionBuilder.skin_vertex`) for the cut, the race and its region, which then covers both
+the part and the skin under it. A barrier that still cannot be made is logged as a warning and
+kept in ``RegionBuilder.notes``, which :func:`animation_data` copies into the rig's
+``animation_notes``.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from functools import cache
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.sparse import csgraph
+
+from autofdp.errors import RigError
+from autofdp.fapu import FaceFrame
+from autofdp.geometry.geodesic import GeodesicSolver
+from autofdp.geometry.normals import vertex_normals
+from autofdp.io.mesh import check_surface
+from autofdp.resources import fdp_points, read_table
+from autofdp.rig.cuts import BOUNDARY_PREFERENCE, extend_path, lower_side_edges, trace_path
+from autofdp.rig.falloff import DEFAULT_FALLOFF, FALLOFFS, falloff_weights, smoothstep
+
+logger = logging.getLogger(__name__)
+
+#: Width of the midline band a one-sided FDP fades out over, in ES0.
+MIDLINE_BAND = 0.1
+#: Width of the fade between the sides of a barrier, in the barrier's unit (see BARRIERS).
+BARRIER_BAND = 0.12
+
+#: The barriers: name; the cut's waypoints (face-right to face-left along the upper contour, so
+#: the upper side is on the path's left); the lower contour's waypoints (not cut: on a mesh with a
+#: slit it is the slit's other edge and seeds the lower side of the race); the FDPs restricted to
+#: the upper side and to the lower side; the FAPU that sets the band. The chin points go with the
+#: lower lip so the open_jaw region never lifts the upper lip; the brows go with the upper lids
+#: so raising a brow never drags the lower lid.
+BARRIERS: tuple[tuple[str, tuple[str, ...], tuple[str, ...], tuple[str, ...], tuple[str, ...],
+                      str], ...] = (
+    ("lips", ("8.4", "2.5", "2.7", "2.2", "2.6", "2.4", "8.3"),
+     ("8.4", "2.5", "2.9", "2.3", "2.8", "2.4", "8.3"),
+     ("2.2", "2.6", "2.7", "8.1", "8.5", "8.6"),
+     ("2.3", "2.8", "2.9", "8.2", "8.7", "8.8", "2.1", "2.10", "2.11", "2.12"), "MW0"),
+    ("right eyelids", ("3.12", "3.2", "3.8"), ("3.12", "3.4", "3.8"),
+     ("3.2", "3.14", "4.2", "4.4", "4.6"), ("3.4", "3.10"), "ES0"),
+    ("left eyelids", ("3.11", "3.1", "3.7"), ("3.11", "3.3", "3.7"),
+     ("3.1", "3.13", "4.1", "4.3", "4.5"), ("3.3", "3.9"), "ES0"),
+)
+
+def cut_waypoints() -> tuple[str, ...]:
+    """The FDPs the barrier cuts run through: moving one of them moves a cut."""
+    return tuple(sorted({w for b in BARRIERS for w in (*b[1], *b[2])}))
+
+
+#: A neighbour on the cut's lower side is cut off only if it lies within this distance (in the
+#: barrier's unit) of the lower contour, not counting paths through the cut line: where the
+#: lips (lids) are joined by triangles that holds at once; where they are already apart (a slit
+#: whose edge is inside the mouth) the neighbour is the upper lip's own rolled-in underside and
+#: keeps its edge.
+JOIN_REACH = {"MW0": 0.04, "ES0": 0.02}
+
+#: The cut goes on straight past the corners by this length (in the barrier's unit), so the
+#: vertices just beside a lip or eye corner are still told apart; the skin further out is shared.
+CORNER_EXTENSION = {"MW0": 0.06, "ES0": 0.05}
+
+#: Between the corners, an upper FDP's weight fades to 0 over this distance (in the barrier's
+#: unit) below the lower lip (lid) line, and a lower FDP's above the upper line (see
+#: ``RegionBuilder._guard``).
+GUARD_MARGIN = 0.015
+
+#: A lip, lid or brow FDP whose vertex is not on the face's own surface (the labeller snapped it
+#: to an eyelash strip, an eye-occlusion ring or a UV island that only touches the skin) is
+#: stood for on the skin by the nearest skin vertex within this distance (ES0); MakeHuman's
+#: eyelash helpers float up to 0.08 ES0 off the lid.
+SKIN_REACH = 0.1
+
+
+@dataclass
+class Region:
+    """The vertices an FDP drags and their weights.
+
+    Attributes
+    ----------
+    fdp : str
+        Feature point id ("2.1").
+    vertex : int
+        The FDP's file-order vertex.
+    radius : float
+        Geodesic radius the region was grown to, mesh units.
+    falloff : str
+        ``"linear"`` or ``"cosine"``.
+    vertices : (k,) int64
+        File-order vertex ids, the FDP vertex first, then by distance.
+    distances : (k,) float64
+        Geodesic distance to the FDP vertex (barriers respected), mesh units.
+    weights : (k,) float64
+        In (0, 1]; 1 for the FDP vertex.
+    """
+
+    fdp: str
+    vertex: int
+    radius: float
+    falloff: str
+    vertices: np.ndarray
+    distances: np.ndarray
+    weights: np.ndarray
+
+
+@dataclass
+class Barrier:
+    """A cut between two sides of a feature (upper and lower lip, upper and lower eyelid).
+
+    Attributes
+    ----------
+    name : str
+        "lips", "right eyelids", ...
+    path : (p,) int64
+        Vertex ids of the cut line, in order.
+    cut_edges : (c, 2) int64
+        Graph edges removed (a path vertex and a neighbour on the lower side).
+    upper, lower : tuple of str
+        FDPs restricted to each side.
+    upper_factor, lower_factor : (n,) float64
+        Multipliers in [0, 1] of the weights of the upper (lower) FDPs' regions.
+    upper_distance, lower_distance : (n,) float64
+        The race's distances to each side (cut graph, mesh units, inf beyond its reach).
+    """
+
+    name: str
+    path: np.ndarray
+    cut_edges: np.ndarray
+    upper: tuple[str, ...]
+    lower: tuple[str, ...]
+    upper_factor: np.ndarray = field(repr=False)
+    lower_factor: np.ndarray = field(repr=False)
+    upper_distance: np.ndarray = field(repr=False)
+    lower_distance: np.ndarray = field(repr=False)
+
+
+@cache
+def _radii_table() -> dict[str, tuple[float, str]]:
+    rows = read_table("region_radii.csv")
+    return {row["key"]: (float(row["radius"]), row["unit"]) for row in rows}
+
+
+def default_radius(fdp_id: str, fapu: Mapping[str, float]) -> float:
+    """The region radius of a feature point, mesh units, from the face's FAPU.
+
+    Parameters
+    ----------
+    fdp_id : str
+        Feature point id ("2.1").
+    fapu : mapping
+        The rig's FAPU reference distances (``"ES0"``, ``"MW0"``, ... in mesh units).
+
+    Raises
+    ------
+    KeyError
+        If neither the point nor its group has a radius in ``region_radii.csv``.
+    """
+    table = _radii_table()
+    key = fdp_id if fdp_id in table else fdp_id.split(".")[0]
+    if key not in table:
+        raise KeyError(f"no region radius for feature point {fdp_id} in region_radii.csv")
+    radius, unit = table[key]
+    return radius * float(fapu[unit])
+
+
+def has_default_radius(fdp_id: str) -> bool:
+    """Whether :func:`default_radius` knows the point (the points that drive a FAP)."""
+    table = _radii_table()
+    return fdp_id in table or fdp_id.split(".")[0] in table
+
+
+class RegionBuilder:
+    """Grows the influence region of any FDP of a rig; precomputes once.
+
+    Parameters
+    ----------
+    vertices : (n, 3) float
+        Mesh coordinates, file order.
+    faces : (m, 3) int
+        Triangles.
+    rig : dict
+        The rig (``"fdp"``, ``"frame"``, ``"fapu"``; see docs/design.md).
+    falloff : str
+        ``"cosine"`` (default, see the module docstring) or ``"linear"`` (the paper's).
+    barriers : bool
+        Cut the lips and eyelids and keep one-sided FDPs off the other side (True); False grows
+        plain geodesic discs (for tests and measurements).
+    """
+
+    def __init__(self, vertices: np.ndarray, faces: np.ndarray, rig: Mapping, *,
+                 falloff: str = DEFAULT_FALLOFF, barriers: bool = True) -> None:
+        if falloff not in FALLOFFS:
+            raise ValueError(f"falloff must be one of {FALLOFFS}, got {falloff!r}")
+        for key in ("fdp", "frame", "fapu"):
+            if key not in rig:
+                raise RigError(f"the rig has no {key!r} entry; label the mesh first")
+        self.falloff = falloff
+        self.rig = rig
+        # A triangle soup is welded and duplicate triangles dropped, as for labelling: every
+        # copy of a welded vertex gets the same distance, weight and motion, so it moves as one.
+        surface = check_surface(vertices, faces, name="the mesh")
+        if surface:
+            self.solver = GeodesicSolver(vertices, np.asarray(faces)[surface.kept],
+                                         weld=surface.rep if surface.welded else False)
+        else:
+            self.solver = GeodesicSolver(vertices, faces)
+        self.vertices = self.solver.vertices
+        self.frame = FaceFrame.from_dict(rig["frame"])
+        self.fapu = {k: float(v) for k, v in rig["fapu"].items()}
+        self.face_coords = self.frame.to_face(self.vertices)
+        self.barriers: list[Barrier] = []
+        #: Barriers that could not be made, by name: why (``animation_data`` copies them into
+        #: the rig's ``animation_notes``).
+        self.notes: dict[str, str] = {}
+        self.cut_solver = self.solver
+        self.use_barriers = barriers
+        _, self.labels = csgraph.connected_components(self.solver.graph, directed=False)
+        self.labels = self.labels[self.solver.rep]
+        self.skin = self._skin_component()
+        self._skin_tree = None
+        if barriers:
+            self._build_barriers()
+
+    # -- set-up -----------------------------------------------------------------------------
+
+    def fdp_vertex(self, fdp_id: str) -> int:
+        """File-order vertex of a labelled FDP (``rig["fdp"][fdp_id]["vertex"]``)."""
+        try:
+            vertex = int(self.rig["fdp"][fdp_id]["vertex"])
+        except KeyError:
+            raise RigError(f"feature point {fdp_id} is not labelled in the rig") from None
+        if not 0 <= vertex < self.solver.n:
+            raise RigError(f"feature point {fdp_id} has vertex {vertex}, outside the mesh's "
+                           f"{self.solver.n} vertices")
+        return vertex
+
+    def _labelled(self, ids: tuple[str, ...]) -> list[str]:
+        return [i for i in ids if i in self.rig["fdp"]]
+
+    def _skin_component(self) -> int:
+        """The connected component that carries most labelled surface FDPs: the face's skin."""
+        ids = [self.fdp_vertex(i) for i, e in self.rig["fdp"].items()
+               if not e.get("interior") and 0 <= int(e.get("vertex", -1)) < self.solver.n]
+        if not ids:
+            return -1
+        return int(np.bincount(self.labels[ids]).argmax())
+
+    def _nearest_skin(self, vertex_ids: np.ndarray, reach: float) -> np.ndarray:
+        """Nearest skin vertex of each of ``vertex_ids`` within ``reach`` (mesh units), else -1."""
+        from scipy.spatial import cKDTree
+
+        if self._skin_tree is None:
+            skin = np.flatnonzero((self.labels == self.skin) & self.solver.referenced)
+            self._skin_ids = skin
+            self._skin_tree = cKDTree(self.vertices[skin]) if len(skin) else None
+        out = np.full(len(vertex_ids), -1, np.int64)
+        if self._skin_tree is None or len(vertex_ids) == 0:
+            return out
+        d, j = self._skin_tree.query(self.vertices[vertex_ids], distance_upper_bound=reach)
+        ok = np.isfinite(d)
+        out[ok] = self._skin_ids[j[ok]]
+        return out
+
+    @property
+    def _barrier_fdps(self) -> set[str]:
+        out: set[str] = set()
+        for _, waypoints, lower_waypoints, upper, lower, _ in BARRIERS:
+            out.update(waypoints, lower_waypoints, upper, lower)
+        return out
+
+    def skin_vertex(self, fdp_id: str) -> int:
+        """The vertex that stands for a lip, lid or brow FDP on the face's skin.
+
+        The FDP's own vertex when it is on the skin (the component with most FDPs); for a lip,
+        lid or brow point the labeller put on a separate part that touches or hovers over the
+        skin (ICT's eye-occlusion rings, MakeHuman's eyelash helpers, a UV island of a glTF
+        file), the nearest skin vertex within :data:`SKIN_REACH` ES0: the barriers are cut on the
+        skin and the FDP's region must move the skin too. Any other FDP (pupils on the eyeballs,
+        teeth, tongue) keeps its own vertex.
+        """
+        vertex = self.fdp_vertex(fdp_id)
+        if self.labels[vertex] == self.skin or fdp_id not in self._barrier_fdps:
+            return vertex
+        twin = int(self._nearest_skin(np.array([vertex]), SKIN_REACH * self.fapu["ES0"])[0])
+        return vertex if twin < 0 else twin
+
+    def _build_barriers(self) -> None:
+        solver = self.solver
+        normals = vertex_normals(self.vertices, solver.welded_faces)
+        # The FDPs are on the front of the face, so their winding normals point along the face's
+        # z on a counter-clockwise wound mesh; a file wound inside out swaps the sides.
+        fdp_ids = [self.fdp_vertex(i) for i in self.rig["fdp"]]
+        flip = bool(fdp_ids) and (normals[solver.rep[fdp_ids]] @ self.frame.axes[2]).sum() < 0
+        all_cuts = []
+        pending = []
+        reach = 2.0 * self.fapu["ES0"]
+        trace_graph = solver.edge_graph(np.where(solver.edge_count == 1, BOUNDARY_PREFERENCE, 1.0))
+        self._plain_graph = solver.edge_graph()
+        for name, waypoints, lower_waypoints, upper, lower, unit in BARRIERS:
+            points = self._labelled(waypoints)
+            if len(points) < 3:
+                self._cannot(name, f"only {points} of {list(waypoints)} are labelled")
+                continue
+            path = trace_path(solver, [int(solver.rep[self.skin_vertex(p)]) for p in points],
+                              max_distance=reach, graph=trace_graph)
+            if len(path) < 2:
+                off = [p for p in points if self.labels[self.skin_vertex(p)] != self.skin]
+                why = f"the points {points} are not connected on the face's surface" + (
+                    f" ({off} are on separate parts with no skin vertex within "
+                    f"{SKIN_REACH} ES0)" if off else "")
+                self._cannot(name, why)
+                continue
+            lower_points = self._labelled(lower_waypoints)
+            lower_path = trace_path(
+                solver, [int(solver.rep[self.skin_vertex(p)]) for p in lower_points],
+                max_distance=reach, graph=trace_graph) if len(lower_points) >= 3 \
+                else np.zeros(0, np.int64)
+            extended, head, tail = extend_path(self.vertices, solver.edges, path,
+                                               CORNER_EXTENSION[unit] * self.fapu[unit])
+            cuts = lower_side_edges(self.vertices, solver.welded_faces, extended, flip=flip)
+            # Past the corners the skin is one surface: cut it there unconditionally.
+            beyond = np.isin(cuts[:, 0], np.r_[extended[:head], extended[len(extended) - tail:]])
+            cuts = np.concatenate([cuts[beyond], self._joined(cuts[~beyond], extended,
+                                                              lower_path, lower, unit)])
+            all_cuts.append(cuts)
+            pending.append((name, path, lower_path, cuts, upper, lower, unit))
+        if not pending:
+            return
+        cut_edges = np.concatenate(all_cuts)
+        self.cut_solver = solver.with_cuts(cut_edges)
+        for name, path, lower_path, cuts, upper, lower, unit in pending:
+            self.barriers.append(self._side_factors(name, path, lower_path, cuts, upper, lower,
+                                                    unit))
+            logger.debug("%s barrier: path of %d vertices, %d edges cut", name, len(path),
+                         len(cuts))
+
+    def _cannot(self, name: str, why: str) -> None:
+        """Say, in the log and in the rig's notes, that a barrier could not be made."""
+        logger.warning("no %s barrier: %s", name, why)
+        self.notes[f"barrier {name}"] = f"no {name} barrier: {why}; the two sides are not " \
+            "kept apart"
+
+    def _joined(self, cuts: np.ndarray, path: np.ndarray, lower_path: np.ndarray,
+                lower: tuple[str, ...], unit: str) -> np.ndarray:
+        """Keep the cut edges whose lower end is near the lower contour (see JOIN_REACH)."""
+        seeds = np.concatenate([lower_path, [self.skin_vertex(i) for i in self._labelled(lower)]])
+        seeds = np.setdiff1d(self.solver.rep[seeds.astype(np.int64)], path)
+        if len(cuts) == 0 or len(seeds) == 0:
+            return cuts
+        # The plain edge graph with the path's vertices taken out (rows and columns zeroed).
+        keep = np.ones(self.solver.n)
+        keep[path] = 0.0
+        mask = sp.diags(keep)
+        graph = (mask @ self._plain_graph @ mask).tocsr()
+        graph.eliminate_zeros()
+        reach = JOIN_REACH[unit] * self.fapu[unit]
+        d = csgraph.dijkstra(graph, directed=False, indices=seeds, min_only=True, limit=reach)
+        return cuts[np.isfinite(d[cuts[:, 1]])]
+
+    def _side_factors(self, name: str, path: np.ndarray, lower_path: np.ndarray,
+                      cuts: np.ndarray, upper: tuple[str, ...], lower: tuple[str, ...],
+                      unit: str) -> Barrier:
+        """The two-source race of the module docstring."""
+        up_fdps = self._labelled(upper)
+        low_fdps = self._labelled(lower)
+        # Where the two contours run together (from a lip corner FDP to the slit's real corner)
+        # the vertices belong to neither side.
+        shared = np.intersect1d(path, lower_path)
+        up_src = np.unique(np.concatenate([np.setdiff1d(path, shared),
+                                           [self.skin_vertex(i) for i in up_fdps]]))
+        low_src = np.concatenate([cuts[:, 1], np.setdiff1d(lower_path, shared),
+                                  [self.skin_vertex(i) for i in low_fdps]])
+        low_src = np.setdiff1d(self.solver.rep[low_src.astype(np.int64)], self.solver.rep[up_src])
+        band = BARRIER_BAND * self.fapu[unit]
+        radii = [default_radius(i, self.fapu) for i in up_fdps + low_fdps if has_default_radius(i)]
+        reach = 2.0 * max(radii + [band])
+        d_up = self.cut_solver.distance(up_src, max_distance=reach)
+        if len(low_src) == 0:
+            self._cannot(name, "no lower side found (no lower FDPs, no cut edges)")
+            d_low = np.full_like(d_up, np.inf)
+        else:
+            d_low = self.cut_solver.distance(low_src, max_distance=reach)
+        with np.errstate(invalid="ignore"):
+            # inf - inf (far from both) is nan: far from the feature, no restriction.
+            up_factor = np.nan_to_num(smoothstep((d_low - d_up) / band), nan=1.0)
+            low_factor = np.nan_to_num(smoothstep((d_up - d_low) / band), nan=1.0)
+        waypoints = next(b for b in BARRIERS if b[0] == name)[1:3]
+        self._guard(up_factor, low_factor, path, lower_path, unit, waypoints)
+        return Barrier(name, path, cuts, tuple(up_fdps), tuple(low_fdps), up_factor, low_factor,
+                       d_up, d_low)
+
+    def _guard(self, up_factor: np.ndarray, low_factor: np.ndarray, path: np.ndarray,
+               lower_path: np.ndarray, unit: str,
+               waypoints: tuple[tuple[str, ...], tuple[str, ...]] = ((), ())) -> None:
+        """Between the corners, no upper weight below the lower line, no lower one above the upper.
+
+        The race is geodesic: where the lid (lip) line is the mouth of a socket (ICT's eye and
+        mouth sockets, MakeHuman's closed eye sockets), the socket's lining under the lower lid
+        can be nearer, through the socket, to the upper lid's margin than to the lower lid's front,
+        so the race would hand it to the upper side. In the face frame it is plainly below the
+        lower line, so the upper side's factor fades to 0 over :data:`GUARD_MARGIN` below the
+        lower line (and the reverse above the upper line), in place.
+        """
+        lower_line = lower_path if len(lower_path) >= 2 else path
+        xy = self.face_coords[:, :2]
+        xu, yu = xy[path, 0], xy[path, 1]
+        xl, yl = xy[lower_line, 0], xy[lower_line, 1]
+        lo, hi = max(xu.min(), xl.min()), min(xu.max(), xl.max())
+        inside = np.flatnonzero((xy[:, 0] > lo) & (xy[:, 0] < hi))
+        if len(inside) == 0:
+            return
+        x, y = xy[inside, 0], xy[inside, 1]
+        margin = GUARD_MARGIN * self.fapu[unit]
+        ou, ol = np.argsort(xu, kind="stable"), np.argsort(xl, kind="stable")
+        upper_y = np.interp(x, xu[ou], yu[ou])
+        lower_y = np.interp(x, xl[ol], yl[ol])
+        # The traced paths run on mesh vertices and can zigzag above (below) the line through
+        # the labelled contour points themselves; guard against whichever lies nearer the
+        # other side, so a vertex above either upper line is never moved by the lower side.
+        for names, line, pick in ((waypoints[0], "upper", np.minimum),
+                                  (waypoints[1], "lower", np.maximum)):
+            ids = [int(self.rig["fdp"][i]["vertex"]) for i in self._labelled(names)]
+            if len(ids) >= 2:
+                px, py = xy[ids, 0], xy[ids, 1]
+                order = np.argsort(px, kind="stable")
+                contour = np.interp(x, px[order], py[order])
+                if line == "upper":
+                    upper_y = pick(upper_y, contour)
+                else:
+                    lower_y = pick(lower_y, contour)
+        below = lower_y - y
+        above = y - upper_y
+        up_factor[inside] *= smoothstep((margin - below) / margin)
+        low_factor[inside] *= smoothstep((margin - above) / margin)
+
+    # -- regions ----------------------------------------------------------------------------
+
+    def side_factor(self, fdp_id: str, vertex_ids: np.ndarray) -> np.ndarray:
+        """Multiplier in [0, 1] of the FDP's weights at ``vertex_ids`` from barriers and sides.
+
+        Parameters
+        ----------
+        fdp_id : str
+            Feature point id.
+        vertex_ids : (k,) int
+            File-order vertex ids.
+
+        Returns
+        -------
+        (k,) float64
+        """
+        factor = np.ones(len(vertex_ids))
+        if not self.use_barriers:
+            return factor
+        mine = [b for b in self.barriers if fdp_id in b.upper or fdp_id in b.lower]
+        if mine:
+            # A part off the skin (eyelash strip, eye-occlusion ring) takes the side of the skin
+            # it lies on: the race runs on the skin only.
+            at = np.asarray(vertex_ids, np.int64)
+            off = np.flatnonzero(self.labels[at] != self.skin)
+            if len(off):
+                at = at.copy()
+                twin = self._nearest_skin(at[off], SKIN_REACH * self.fapu["ES0"])
+                at[off[twin >= 0]] = twin[twin >= 0]
+            for barrier in mine:
+                if fdp_id in barrier.upper:
+                    factor *= barrier.upper_factor[at]
+                else:
+                    factor *= barrier.lower_factor[at]
+        side = fdp_points().get(fdp_id, {}).get("side", "C")
+        if side in ("L", "R"):
+            x = self.face_coords[vertex_ids, 0] * (1.0 if side == "L" else -1.0)
+            band = MIDLINE_BAND * self.fapu["ES0"]
+            factor *= smoothstep((x + band) / band)
+        return factor
+
+    def build(self, fdp_id: str, radius: float | None = None) -> Region:
+        """Grow one FDP's region.
+
+        Parameters
+        ----------
+        fdp_id : str
+            Feature point id, labelled in the rig.
+        radius : float, optional
+            Geodesic radius, mesh units; default :func:`default_radius`.
+
+        Returns
+        -------
+        Region
+        """
+        vertex = self.fdp_vertex(fdp_id)
+        if radius is None:
+            radius = default_radius(fdp_id, self.fapu)
+        if not radius > 0:
+            raise ValueError(f"radius must be positive, got {radius} for {fdp_id}")
+        # An FDP snapped to a part off the skin drags the skin under it too (see skin_vertex).
+        dist = self.cut_solver.distance(np.unique([vertex, self.skin_vertex(fdp_id)]),
+                                        max_distance=radius)
+        ids = np.flatnonzero(dist <= radius)
+        d = dist[ids]
+        d_max = float(d.max()) if len(d) else 0.0
+        weights = falloff_weights(d, d_max, self.falloff) * self.side_factor(fdp_id, ids)
+        # The FDP itself moves by exactly the FAP's amount.
+        weights[ids == vertex] = 1.0
+        keep = weights > 0
+        ids, d, weights = ids[keep], d[keep], weights[keep]
+        order = np.lexsort((ids != vertex, d))
+        return Region(fdp=fdp_id, vertex=vertex, radius=float(radius), falloff=self.falloff,
+                      vertices=ids[order].astype(np.int64), distances=d[order].astype(np.float64),
+                      weights=weights[order].astype(np.float64))
+
+    def region_fdps(self) -> list[str]:
+        """The labelled FDPs that get a region: those with a radius (the FAP-driving points)."""
+        return [i for i in self.rig["fdp"] if has_default_radius(i)]
+
+    def build_all(self, progress: Callable[[int, int], None] | None = None) -> dict[str, Region]:
+        """Regions of every labelled FDP with a default radius.
+
+        Parameters
+        ----------
+        progress : callable, optional
+            Called with ``(done, total)`` after each region.
+        """
+        ids = self.region_fdps()
+        out = {}
+        for k, fdp_id in enumerate(ids):
+            out[fdp_id] = self.build(fdp_id)
+            if progress is not None:
+                progress(k + 1, len(ids))
+        return out

@@ -1,0 +1,361 @@
+"""Rotational FAPs: the eyeballs (23-26), the head (48-50) and the jaw hinge (FAP 3).
+
+Each entry of the rig's ``"rotations"`` is keyed by the FAP number and holds ``center`` (3,)
+and ``axis`` (3,) in mesh coordinates, ``radians_per_unit``, and the ``vertices`` it turns with
+their ``weights``: a FAP of value v turns vertex i by ``v * radians_per_unit * weight_i`` about
+the axis through the centre. The axis is Table C-1's, turned into mesh coordinates, and the
+rotation right-handed, so a positive value gives Table C-1's positive motion (yaw: the front turns
+to the face's left; pitch: the front turns down; roll: the face's left side goes up).
+The animation applies them after the FaceDefTables: jaw, eyeballs, head last.
+
+Jaw. Table C-1 moves open_jaw's point 2.1 straight down, and the paper does so with a FaceDefTable
+of the chin region; a real jaw turns about the temporomandibular joints. ``jaw="rotation"``
+(the default) turns the lower face about an axis along the face's x through the rami, level
+with the mouth, before the ears (10.7/10.8) or behind the jaw corners 2.13/2.14, by
+``MNS0/1024 / |chin - hinge|`` radians per unit, so the chin travels the FAP's distance along its
+arc. Looking at both with FAP 3 = 700 on the ICT head
+and the MediaPipe face (``benchmarks/bench_regions.py --pictures``): the translation barely opens
+the mouth -- the chin moves the full amount but the lower lip, 0.7 ES0 up the chin region, only by
+its small weight, so the chin stretches down and the lips stay nearly shut; the hinge rotation
+opens the mouth, the whole lower lip and chin move together, the lower teeth and tongue (separate
+components below the mouth line) come with them, and the mouth corners blend over 0.3 MW0.
+``jaw="translation"`` keeps the paper's behaviour.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Mapping
+
+import numpy as np
+from scipy.sparse import csgraph
+
+from autofdp.fapu import AU, FaceFrame
+from autofdp.resources import fap_table
+from autofdp.rig.falloff import falloff_weights, smoothstep
+from autofdp.rig.regions import RegionBuilder
+
+logger = logging.getLogger(__name__)
+
+JAW_MODES = ("rotation", "translation")
+DEFAULT_JAW = "rotation"
+
+#: Eyeball radius accepted by the sphere fit, in ES0 (adult: 12 mm / 63 mm = 0.19).
+EYEBALL_RADIUS_RANGE = (0.08, 0.32)
+#: Largest RMS residual of an eyeball's sphere fit, as a fraction of its radius.
+EYEBALL_MAX_RESIDUAL = 0.08
+#: Head pivot (7.1) estimated when unlabelled, face frame, in ES0 from the pupils' midpoint:
+#: the occipital condyles sit about 55 mm below the eyes and 70 mm behind the corneas.
+HEAD_PIVOT_ESTIMATE = (0.0, -0.85, -1.1)
+#: The head weight falls from 1 to 0 over this length down the neck, in ES0.
+NECK_BLEND = 0.6
+#: Depth of the jaw's opening axis in front of the ears' lower contact points 10.7/10.8, and
+#: behind the jaw corners 2.13/2.14 (the jaw's widest point at the corner's height), in ES0.
+HINGE_BEFORE_EARS = 0.35
+HINGE_BEHIND_JAW_CORNERS = 0.35
+#: Width of the jaw's fade from the lower lip into the upper lip around the mouth corners, MW0.
+JAW_CORNER_BLEND = 0.3
+#: Jaw hinge when neither ears nor jaw corners are labelled (face frame, ES0 from the pupils).
+HINGE_ESTIMATE = (0.0, -0.45, -1.0)
+
+
+def rotation_faps_of(fdp_id: str) -> list[int]:
+    """The rotational FAPs whose entry depends on feature point ``fdp_id``."""
+    return {"3.5": [23, 25], "3.6": [24, 26], "7.1": [48, 49, 50],
+            "2.1": [3, 48, 49, 50], "2.13": [3], "2.14": [3]}.get(fdp_id, [])
+
+
+def fit_sphere(points: np.ndarray) -> tuple[np.ndarray, float, float]:
+    """Least-squares sphere through points.
+
+    Parameters
+    ----------
+    points : (k, 3) float
+        k >= 4 points, mesh units.
+
+    Returns
+    -------
+    center : (3,) float
+    radius : float
+    rms : float
+        Root-mean-square distance of the points from the sphere, mesh units.
+    """
+    points = np.asarray(points, float)
+    # |p|^2 = 2 c.p + (r^2 - |c|^2) is linear in (c, r^2 - |c|^2).
+    a = np.c_[2.0 * points, np.ones(len(points))]
+    b = (points ** 2).sum(axis=1)
+    sol, *_ = np.linalg.lstsq(a, b, rcond=None)
+    center = sol[:3]
+    radius = float(np.sqrt(max(sol[3] + center @ center, 0.0)))
+    rms = float(np.sqrt(np.mean((np.linalg.norm(points - center, axis=1) - radius) ** 2)))
+    return center, radius, rms
+
+
+def components(builder: RegionBuilder) -> np.ndarray:
+    """Connected component label ``(n,)`` of every vertex (welded graph, no cuts)."""
+    _, labels = csgraph.connected_components(builder.solver.graph, directed=False)
+    return labels[builder.solver.rep]
+
+
+def find_eyeball(vertices: np.ndarray, labels: np.ndarray, pupil: np.ndarray,
+                 frame: FaceFrame, es0: float) -> tuple[np.ndarray, np.ndarray] | str:
+    """The eyeball behind a pupil: a near-spherical separate component.
+
+    Parameters
+    ----------
+    vertices : (n, 3) float
+        Mesh coordinates.
+    labels : (n,) int
+        Connected component of each vertex.
+    pupil : (3,) float
+        The pupil's position (3.5 or 3.6), mesh coordinates.
+    frame : FaceFrame
+        The face frame.
+    es0 : float
+        ES0, mesh units.
+
+    Returns
+    -------
+    (center (3,) float, vertex ids (k,) int64), or a str saying why there is none.
+    """
+    near = np.linalg.norm(vertices - pupil, axis=1) < 0.35 * es0
+    candidates = np.unique(labels[near])
+    sizes = np.bincount(labels)
+    best = None
+    reasons = []
+    for comp in candidates:
+        if sizes[comp] < 8 or sizes[comp] > 0.5 * len(vertices):
+            reasons.append(f"component of {sizes[comp]} vertices")
+            continue
+        ids = np.flatnonzero(labels == comp)
+        center, radius, rms = fit_sphere(vertices[ids])
+        lo, hi = EYEBALL_RADIUS_RANGE
+        behind = frame.to_face(center[None])[0, 2] < frame.to_face(pupil[None])[0, 2]
+        ok = (lo * es0 <= radius <= hi * es0 and rms <= EYEBALL_MAX_RESIDUAL * radius and behind
+              and np.linalg.norm(center - pupil) < 1.5 * radius)
+        if not ok:
+            reasons.append(f"{sizes[comp]}-vertex component fits a sphere of radius "
+                           f"{radius / es0:.2f} ES0 with residual {rms / max(radius, 1e-30):.2f}")
+            continue
+        if best is None or sizes[comp] > sizes[best[0]]:
+            best = (comp, center, radius)
+    if best is None:
+        return "no spherical component behind the pupil (" + "; ".join(reasons[:4]) + ")"
+    comp, center, radius = best
+    # The iris, cornea and pupil are often separate components in the same ball (the cornea
+    # bulges a little beyond the sclera's sphere); they cover the pupil. Overlays that sit on the
+    # ball along the lids (tear film, occlusion shells) are rings around the opening: they do
+    # not cover the pupil and stay with the lids.
+    parts = [comp]
+    for other in candidates:
+        ids = np.flatnonzero(labels == other)
+        reach = np.linalg.norm(vertices[ids] - center, axis=1).max() / radius
+        gap = np.min(np.linalg.norm(vertices[ids] - pupil, axis=1)) / radius
+        own = gap == 0.0  # the pupil's own component (the iris, the cornea)
+        if other != comp and sizes[other] < sizes[comp] * 2 and (
+                (own and reach < 1.3) or (gap < 0.2 and reach < 1.05)):
+            parts.append(other)
+    return center, np.flatnonzero(np.isin(labels, parts)).astype(np.int64)
+
+
+def _face_point(frame: FaceFrame, face_xyz: np.ndarray) -> np.ndarray:
+    return frame.origin + np.asarray(face_xyz, float) @ frame.axes
+
+
+def head_weights(vertices: np.ndarray, frame: FaceFrame, pivot: np.ndarray, chin: np.ndarray,
+                 es0: float) -> np.ndarray:
+    """Weight of the head rotation per vertex: 1 on the head, smoothly 0 down the neck.
+
+    The boundary is a plane along the face's x through a point just below the pivot and a point
+    below the chin; the weight falls from 1 to 0 over ``NECK_BLEND`` ES0 below it (the neck), and
+    is exactly 0 further down (a body stays still).
+
+    Returns
+    -------
+    (n,) float64
+        In [0, 1].
+    """
+    x = frame.axes[0]
+    q = pivot - 0.1 * es0 * frame.axes[1]
+    c = chin - 0.25 * es0 * frame.axes[1]
+    normal = np.cross(c - q, x)
+    normal /= np.linalg.norm(normal)
+    if normal @ frame.axes[1] < 0:
+        normal = -normal
+    s = (vertices - q) @ normal
+    blend = NECK_BLEND * es0
+    return smoothstep((s + blend) / blend)
+
+
+def _entry(fdp: str, kind: str, center: np.ndarray, axis: np.ndarray, per_unit: float,
+           ids: np.ndarray, weights: np.ndarray) -> dict:
+    return {"fdp": fdp, "kind": kind, "center": np.asarray(center, float),
+            "axis": np.asarray(axis, float), "radians_per_unit": float(per_unit),
+            "vertices": np.asarray(ids, np.int64), "weights": np.asarray(weights, float)}
+
+
+def table_axis(fap: int, frame: FaceFrame) -> np.ndarray:
+    """Table C-1's rotation axis of a FAP, unit vector in mesh coordinates."""
+    row = fap_table()[fap]
+    axis = frame.to_mesh_direction(np.array([float(row["dx"]), float(row["dy"]),
+                                             float(row["dz"])]))
+    return axis / np.linalg.norm(axis)
+
+
+def jaw_rotation(builder: RegionBuilder, rig: Mapping, labels: np.ndarray,
+                 head_w: np.ndarray) -> tuple[dict | None, str]:
+    """FAP 3 as a rotation about the jaw hinge; ``(entry or None, note)``."""
+    fdp = rig["fdp"]
+    if "2.1" not in fdp:
+        return None, "no jaw rotation: the chin 2.1 is not labelled"
+    frame = builder.frame
+    es0, mns0 = builder.fapu["ES0"], builder.fapu["MNS0"]
+    v = builder.vertices
+    chin_id = builder.fdp_vertex("2.1")
+    chin = v[chin_id]
+    # The axis the jaw opens about, rotation and the condyles' forward glide together, runs
+    # through the rami about level with the teeth (near the mandibular foramina): level with
+    # the mouth, a third of the way from the ears' front to the jaw's front edge. (About the
+    # condyles themselves, before the ears, the chin would move back more than down.)
+    face = {i: frame.to_face(v[builder.fdp_vertex(i)][None])[0] for i in fdp
+            if i in ("2.2", "2.3", "8.3", "8.4", "10.7", "10.8", "2.13", "2.14")}
+    mouth = [face[i][1] for i in ("2.2", "2.3", "8.3", "8.4") if i in face]
+    if "10.7" in face and "10.8" in face:
+        depth = 0.5 * (face["10.7"][2] + face["10.8"][2]) + HINGE_BEFORE_EARS * es0
+        note = "jaw hinge through the rami, level with the mouth, before the ears 10.7/10.8"
+    elif "2.13" in face and "2.14" in face:
+        depth = 0.5 * (face["2.13"][2] + face["2.14"][2]) - HINGE_BEHIND_JAW_CORNERS * es0
+        note = "jaw hinge through the rami, level with the mouth, behind the jaw corners"
+    else:
+        depth = HINGE_ESTIMATE[2] * es0
+        note = "jaw hinge estimated from the eyes (no ears or jaw corners labelled)"
+    height = float(np.mean(mouth)) if mouth else HINGE_ESTIMATE[1] * es0
+    hinge = _face_point(frame, [0.0, height, depth])
+    arm = float(np.linalg.norm(chin - hinge))
+    # The lower face: every vertex up to the lower lip moves fully, then a raised-cosine fade
+    # over half an ES0; never above the lip cut (the lips barrier), and not down the neck.
+    lips = [i for i in ("2.3", "8.2") if i in fdp]
+    d_lip = builder.cut_solver.distance([chin_id], max_distance=2.5 * es0)
+    core = max([d_lip[builder.fdp_vertex(i)] for i in lips if np.isfinite(
+        d_lip[builder.fdp_vertex(i)])] + [0.0]) * 1.05 or 0.75 * es0
+    reach = core + 0.5 * es0
+    w = np.where(d_lip <= core, 1.0, falloff_weights(np.clip(d_lip - core, 0, None),
+                                                       reach - core, "cosine"))
+    w[~np.isfinite(d_lip)] = 0.0
+    # Below the lip cut only, with a fade near the mouth corners as wide as JAW_CORNER_BLEND:
+    # the barrier's own narrow band would tear the corners when the jaw turns.
+    for barrier in builder.barriers:
+        if barrier.name == "lips":
+            with np.errstate(invalid="ignore"):
+                side = (barrier.upper_distance - barrier.lower_distance) / \
+                    (JAW_CORNER_BLEND * builder.fapu["MW0"])
+            w *= np.nan_to_num(smoothstep(side), nan=0.0, posinf=1.0)
+    w *= head_w
+    # Lower teeth, gums and tongue: separate components below the mouth line, behind the lips.
+    mouth = [builder.fdp_vertex(i) for i in ("8.3", "8.4", "2.4", "2.5") if i in fdp]
+    if mouth:
+        face = builder.face_coords
+        mouth_y = face[mouth, 1].mean()
+        mouth_z = face[mouth, 2].mean()
+        mouth_c = face[mouth].mean(axis=0)
+        own = labels[chin_id]
+        counts = np.bincount(labels)
+        sums = np.stack([np.bincount(labels, weights=face[:, k]) for k in range(3)], axis=1)
+        centroids = sums / np.maximum(counts, 1)[:, None]
+        inner = ((centroids[:, 1] < mouth_y) & (centroids[:, 2] < mouth_z)
+                 & (np.linalg.norm(centroids - mouth_c, axis=1) < 0.6 * es0))
+        inner[own] = False
+        lower_parts = np.flatnonzero(inner & (counts > 0))
+        if len(lower_parts):
+            w[np.isin(labels, lower_parts)] = 1.0
+            note += f"; {len(lower_parts)} separate parts below the mouth (teeth, tongue) follow"
+    ids = np.flatnonzero(w > 0)
+    w = w[ids]
+    w[ids == chin_id] = 1.0
+    entry = _entry("2.1", "jaw", hinge, frame.axes[0], mns0 / 1024.0 / arm, ids, w)
+    return entry, note
+
+
+def build_rotations(vertices: np.ndarray, faces: np.ndarray, rig: Mapping, regions: Mapping, *,
+                    jaw: str = DEFAULT_JAW, builder: RegionBuilder | None = None) -> dict:
+    """Rotation entries of the eyeballs, the head and (``jaw="rotation"``) the jaw.
+
+    Parameters
+    ----------
+    vertices : (n, 3) float
+        Mesh coordinates, file order.
+    faces : (m, 3) int
+        Triangles.
+    rig : dict
+        The labelled rig.
+    regions : mapping of str to Region
+        The regions (unused by the rotations themselves; kept for the interface).
+    jaw : str
+        ``"rotation"`` or ``"translation"`` (no FAP 3 entry: it is a FaceDefTable).
+    builder : RegionBuilder, optional
+        Reuse its solver and barriers.
+
+    Returns
+    -------
+    dict
+        ``{"23": {"center", "axis", "radians_per_unit", "vertices", "weights", "fdp", "kind"},
+        ..., "notes": {"eyeballs": str, "head": str, "jaw": str}}`` with numpy arrays
+        (:func:`autofdp.rig.assemble.rotations_entry` makes them JSON-ready).
+    """
+    if jaw not in JAW_MODES:
+        raise ValueError(f"jaw must be one of {JAW_MODES}, got {jaw!r}")
+    if builder is None:
+        builder = RegionBuilder(vertices, faces, rig)
+    frame = builder.frame
+    es0 = builder.fapu["ES0"]
+    v = builder.vertices
+    labels = components(builder)
+    out: dict = {}
+    notes: dict[str, str] = {}
+    fdp = rig["fdp"]
+
+    found = []
+    for pupil_id, faps in (("3.5", (23, 25)), ("3.6", (24, 26))):
+        if pupil_id not in fdp:
+            notes[f"eyeball {pupil_id}"] = f"no eyeballs: pupil {pupil_id} is not labelled"
+            continue
+        result = find_eyeball(v, labels, v[builder.fdp_vertex(pupil_id)], frame, es0)
+        if isinstance(result, str):
+            notes[f"eyeball {pupil_id}"] = f"no eyeballs: {result}"
+            continue
+        center, ids = result
+        found.append(pupil_id)
+        for fap in faps:
+            out[str(fap)] = _entry(pupil_id, "eyeball", center, table_axis(fap, frame), AU, ids,
+                                   np.ones(len(ids)))
+    notes["eyeballs"] = (f"eyeballs found behind {', '.join(found)}" if len(found) == 2 else
+                         "no eyeballs: " + "; ".join(n for k, n in notes.items()
+                                                      if k.startswith("eyeball ")))
+    for key in [k for k in notes if k.startswith("eyeball ")]:
+        if len(found) == 2:
+            del notes[key]
+
+    if "7.1" in fdp:
+        pivot = v[builder.fdp_vertex("7.1")]
+        notes["head"] = "head pivot at 7.1"
+    else:
+        pivot = _face_point(frame, np.array(HEAD_PIVOT_ESTIMATE) * es0)
+        notes["head"] = ("head pivot 7.1 not labelled: estimated "
+                         f"{HEAD_PIVOT_ESTIMATE[1]} ES0 below and {-HEAD_PIVOT_ESTIMATE[2]} ES0 "
+                         "behind the pupils' midpoint")
+    chin = v[builder.fdp_vertex("2.1")] if "2.1" in fdp else \
+        _face_point(frame, [0.0, -1.9 * es0, 0.0])
+    head_w = head_weights(v, frame, pivot, chin, es0)
+    ids = np.flatnonzero(head_w > 0)
+    for fap in (48, 49, 50):
+        out[str(fap)] = _entry("7.1", "head", pivot, table_axis(fap, frame), AU, ids, head_w[ids])
+
+    if jaw == "rotation":
+        entry, note = jaw_rotation(builder, rig, labels, head_w)
+        notes["jaw"] = note
+        if entry is not None:
+            out["3"] = entry
+    else:
+        notes["jaw"] = "FAP 3 is the paper's translation of the chin region (a FaceDefTable)"
+    out["notes"] = notes
+    return out

@@ -1,0 +1,229 @@
+"""File-level orchestration for the CLI: load, run the stages, write the outputs.
+
+Only calls stages; every output is written atomically by the stage that makes it, and an
+output is written only after everything it depends on has succeeded.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+
+from autofdp.errors import AutofdpError, OutputError, RigError
+from autofdp.io.mesh import FaceMesh, input_files, load_mesh
+from autofdp.io.output import StagedOutputs, check_output_paths, staged_dir
+from autofdp.io.rigfile import check_mesh_matches, read_rig, write_rig
+from autofdp.label.labeller import LabelOptions, label_mesh
+from autofdp.resources import data_path
+
+Report = Callable[[str], None]
+
+
+def _quiet(_: str) -> None:
+    pass
+
+
+def picture_paths(rig_path: Path) -> tuple[Path, Path]:
+    """Overview and regions pictures beside a rig: ``head.rig.json`` -> ``head.overview.png``."""
+    stem = rig_path.name.removesuffix(".json").removesuffix(".rig")
+    return rig_path.with_name(f"{stem}.overview.png"), rig_path.with_name(f"{stem}.regions.png")
+
+
+def mesh_inputs(mesh_path: Path, texture: str | None = None) -> dict[str, Path]:
+    """The mesh file and every file loading it reads (MTL, textures), described for messages."""
+    files = input_files(mesh_path, texture)
+    described = {"mesh": files[0]} if files else {}
+    for extra in files[1:]:
+        described[f"{extra.suffix.lstrip('.').upper() or 'file'} {extra.name} of the mesh"] = extra
+    return described
+
+
+def keep_manual_fdps(new: dict, old: dict) -> list[str]:
+    """Copy the FDPs marked ``"manual"`` in ``old`` into ``new`` (in place); return their ids."""
+    kept = [fdp for fdp, e in old["fdp"].items() if e.get("source") == "manual"]
+    for fdp in kept:
+        new["fdp"][fdp] = old["fdp"][fdp]
+        new["missing"].pop(fdp, None)
+    return kept
+
+
+def add_animation_data(mesh: FaceMesh, rig: dict, report: Report = _quiet) -> dict:
+    """Grow the influence regions and FaceDefTables into ``rig`` (in place)."""
+    from autofdp.rig.assemble import animation_data
+
+    rig.update(animation_data(mesh.vertices, mesh.faces, rig))
+    report(f"regions for {len(rig['regions'])} FDPs, FaceDefTables for "
+           f"{len(rig['facedeftables'])} FAPs, {len(rig.get('rotations', {}))} rotations")
+    return rig
+
+
+def label_to_files(
+    mesh_path: Path,
+    rig_path: Path,
+    *,
+    texture: str | None = None,
+    orientation: np.ndarray | None = None,
+    auto_orient: bool = False,
+    keep_manual: bool = False,
+    regions: bool = True,
+    overview: bool = True,
+    report: Report = _quiet,
+) -> dict:
+    """Label ``mesh_path`` and write the rig (and its pictures) next to ``rig_path``.
+
+    The rig and its pictures are staged and appear together, or not at all.
+    """
+    overview_path, regions_path = picture_paths(rig_path)
+    check_output_paths(
+        {"-o": ("rig", rig_path),
+         f"the overview picture {overview_path.name}": ("picture", overview_path if overview
+                                                        else None),
+         f"the regions picture {regions_path.name}": ("picture", regions_path
+                                                      if overview and regions else None)},
+        mesh_inputs(mesh_path, texture),
+    )
+    mesh = load_mesh(mesh_path, texture=texture)
+    report(f"loaded {mesh.name}: {len(mesh.vertices)} vertices, {len(mesh.faces)} triangles")
+    old = None
+    if keep_manual:
+        if not rig_path.is_file():
+            raise RigError(f"{rig_path}: --keep-manual needs an existing rig at --output")
+        old = read_rig(rig_path)
+        check_mesh_matches(old, mesh, str(rig_path))
+    rig = label_mesh(mesh, LabelOptions(orientation=orientation, auto_orient=auto_orient,
+                                        progress=report))
+    if old is not None:
+        kept = keep_manual_fdps(rig, old)
+        report(f"kept {len(kept)} manual FDPs: {' '.join(kept) or '-'}")
+    if regions:
+        add_animation_data(mesh, rig, report)
+    with StagedOutputs() as staged:
+        write_rig(rig, staged.path(rig_path))
+        if overview:
+            from autofdp.render.overview import draw_overview
+
+            draw_overview(mesh, rig, staged.path(overview_path))
+            if regions and "regions" in rig:
+                from autofdp.render.region_picture import render_regions
+
+                render_regions(mesh, rig["regions"], rig["frame"], rig["fapu"]["ES0"],
+                               staged.path(regions_path))
+    report(f"wrote {rig_path}")
+    if overview:
+        report(f"wrote {overview_path}")
+        if regions and "regions" in rig:
+            report(f"wrote {regions_path}")
+    return rig
+
+
+def load_mesh_and_rig(mesh_path: Path, rig_path: Path, texture: str | None = None
+                      ) -> tuple[FaceMesh, dict]:
+    """Load a mesh and its rig, checking they belong together."""
+    mesh = load_mesh(mesh_path, texture=texture)
+    rig = read_rig(rig_path)
+    check_mesh_matches(rig, mesh, str(rig_path))
+    if "facedeftables" not in rig:
+        raise RigError(f"{rig_path}: the rig has no FaceDefTables (labelled with --no-regions?); "
+                       "relabel without --no-regions")
+    return mesh, rig
+
+
+def animate_to_files(mesh_path: Path, rig_path: Path, fap_path: Path, *, report: Report = _quiet,
+                     unmasked: str = "hold", texture: str | None = None, **outputs) -> dict:
+    """Play ``fap_path`` on the labelled mesh and write the requested outputs."""
+    from autofdp.animate.animation import animate
+    from autofdp.animate.fapfile import read_fap
+    from autofdp.animate.video import check_wav
+
+    if not any(outputs.get(k) for k in ("video", "glb", "obj_dir", "frames_dir", "sheet", "play")):
+        raise AutofdpError("nothing to write: give -o OUT.mp4, --glb, --obj-dir, --frames-dir, "
+                           "--sheet or --play")
+    check_output_paths(
+        {"-o": ("video", outputs.get("video"))},
+        {},
+    )
+    sheet_flag = "--sheet"
+    if outputs.get("video") and not outputs.get("sheet"):
+        outputs["sheet"] = Path(outputs["video"]).with_suffix(".png")  # people look first
+        sheet_flag = "the contact sheet (beside the video unless --sheet says where)"
+    check_output_paths(
+        {"-o": ("video", outputs.get("video")), "--glb": ("glb", outputs.get("glb")),
+         sheet_flag: ("picture", outputs.get("sheet")),
+         "--obj-dir": ("folder", outputs.get("obj_dir")),
+         "--frames-dir": ("folder", outputs.get("frames_dir"))},
+        {**mesh_inputs(mesh_path, texture), "rig": rig_path, "FAP file": fap_path,
+         "WAV file": outputs.get("wav")},
+    )
+    if outputs.get("wav") is not None:
+        check_wav(outputs["wav"])  # before the rig and the mesh are even read
+    stream = read_fap(fap_path, unmasked=unmasked)
+    mesh, rig = load_mesh_and_rig(mesh_path, rig_path, texture)
+    report(f"{fap_path.name}: {stream.n_frames} frames at {stream.fps:g} fps")
+    result = animate(mesh, rig, stream, progress=_counter(report, "frames"), **outputs)
+    for written in result.get("paths", {}).values():
+        report(f"wrote {written}")
+    return result
+
+
+def _counter(report: Report, what: str) -> Callable[[int, int], None]:
+    """A ``progress(done, total)`` callback that reports about ten times."""
+    last = [-1]
+
+    def progress(done: int, total: int) -> None:
+        tenth = 10 * done // max(total, 1)
+        if tenth != last[0]:
+            last[0] = tenth
+            report(f"{what} {done}/{total}")
+
+    return progress
+
+
+#: The bundled default face (built by fixtures/build_face.py) and demo FAP clip, package data.
+DEFAULT_FACE = data_path("demo/astronaut_face.obj")
+DEMO_FAP = data_path("demo/demo_talk.fap")
+#: The paper's joy and three more archetypes, shown in turn by the demo.
+DEMO_EXPRESSIONS = ["joy", "anger", "sadness", "surprise"]
+
+
+def run_demo(out: Path, report: Report = _quiet) -> dict[str, Path]:
+    """Label the bundled face and render the demo animations into ``out``.
+
+    Writes ``face.rig.json`` with its overview and regions pictures, ``expressions.mp4`` (the
+    paper's joy, then anger, sadness and surprise, through FAP 2) and ``talk.mp4`` / ``talk.glb``
+    (the bundled low-level FAP clip), each video with a contact sheet.
+    """
+    from autofdp.animate.animation import animate
+    from autofdp.animate.fapfile import read_fap
+    from autofdp.animate.highlevel import expression_sequence
+
+    for needed in (DEFAULT_FACE, DEMO_FAP):
+        if not needed.is_file():
+            raise AutofdpError(f"{needed}: the bundled demo file is missing; reinstall autofdp "
+                               "(./install.sh)")
+    if out.exists() and not out.is_dir():
+        raise AutofdpError(f"{out}: exists and is not a folder; choose another -o")
+    try:
+        out.absolute().parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise OutputError(f"{out}: cannot make its folder ({exc.strerror})") from None
+    written = {"rig": out / "face.rig.json"}
+    # Everything is made in a staging folder beside ``out`` and moved in when all succeeded.
+    with staged_dir(out) as stage:
+        rig = label_to_files(DEFAULT_FACE, stage / "face.rig.json", report=report)
+        mesh = load_mesh(DEFAULT_FACE)
+        clips = {
+            "expressions": expression_sequence(DEMO_EXPRESSIONS, fps=25.0, seconds=2.0),
+            "talk": read_fap(DEMO_FAP),
+        }
+        for name, stream in clips.items():
+            report(f"rendering {name}: {stream.n_frames} frames at {stream.fps:g} fps")
+            result = animate(mesh, rig, stream, video=stage / f"{name}.mp4",
+                             sheet=stage / f"{name}.png",
+                             glb=stage / f"{name}.glb" if name == "talk" else None,
+                             progress=_counter(report, "frames"))
+            report(f"made {name}.mp4 ({result['timings']['total']:.1f} s)")
+            written[name] = out / f"{name}.mp4"
+    report(f"wrote {out}/: {', '.join(sorted(p.name for p in out.iterdir()))}")
+    return written
