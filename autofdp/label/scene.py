@@ -162,7 +162,7 @@ class LabelScene:
 def render_view(mesh: FaceMesh, surface: SurfaceCheck) -> FaceMesh:
     """``mesh`` to draw as its welded surface: shaded smoothly across welded corners.
 
-    The renderer sums face normals per render vertex, so a soup drawn as loaded is shaded
+    The renderer sums face normals over the file's faces, so a soup drawn as loaded is shaded
     flat, triangle by triangle, and duplicate triangles fight for the same pixels. Here the
     render vertices are the distinct (welded vertex, UV) pairs of ``surface.faces``: the soup
     is drawn like the mesh it was exported from, split only where its texture is.
@@ -192,5 +192,6 @@ def render_view(mesh: FaceMesh, surface: SurfaceCheck) -> FaceMesh:
             vertex_colors=np.asarray(old_visual.vertex_colors)[source])
     render_mesh = trimesh.Trimesh(mesh.vertices[render_to_file], faces, visual=visual,
                                   process=False)
-    return dataclasses.replace(mesh, render_mesh=render_mesh, render_to_file=render_to_file,
-                               uv=uv)
+    # The renderer sums normals over ``faces``: the welded ones, so the soup shades smoothly.
+    return dataclasses.replace(mesh, faces=np.asarray(surface.faces, np.int64),
+                               render_mesh=render_mesh, render_to_file=render_to_file, uv=uv)
