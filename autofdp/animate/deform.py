@@ -264,9 +264,12 @@ def translation_matrix(rig: Mapping, n_vertices: int, neutral: np.ndarray | None
         _check_ids(ids, n_vertices, where)
         scale = fapu_scale(fapu, str(table.get("unit", "")), where)
         checked.append((key, fap, ids, motion, scale))
-    fdp_vertex = {k: int(v["vertex"]) for k, v in rig.get("fdp", {}).items()}
-    blend = blend_weights({key: tables[key] for key, *_ in checked}, fdp_vertex, n_vertices,
-                          neutral)
+    if rig.get("motion_model", 1) >= 2:  # the tables are the blended fields already
+        blend = {key: np.ones(len(ids)) for key, _, ids, _, _ in checked}
+    else:
+        fdp_vertex = {k: int(v["vertex"]) for k, v in rig.get("fdp", {}).items()}
+        blend = blend_weights({key: tables[key] for key, *_ in checked}, fdp_vertex,
+                              n_vertices, neutral)
     for key, fap, ids, motion, scale in checked:
         rows.append((3 * ids[:, None] + np.arange(3)).reshape(-1))
         cols.append(np.full(3 * ids.size, fap, dtype=np.int64))

@@ -23,6 +23,21 @@ def round_sig(values: np.ndarray, scale: float, digits: int = 6) -> list:
     return np.round(np.asarray(values, float), decimals).tolist()
 
 
+#: What the rig's tables hold. 1 (no ``motion_model`` key: rigs made before it): the paper's
+#: motion factors, blended when played (:func:`autofdp.rig.facedeftable.blend_weights`). 2: the
+#: blended fields themselves (:func:`autofdp.rig.facedeftable.blend_group`), played as stored.
+MOTION_MODEL = 2
+
+
+def stored_region(fdp: str, entry: Mapping) -> Region:
+    """A :class:`Region` back from the rig's ``"regions"`` entry (rounded as stored)."""
+    return Region(fdp=fdp, vertex=int(entry["vertex"]), radius=float(entry["radius"]),
+                  falloff=str(entry["falloff"]),
+                  vertices=np.asarray(entry["vertices"], np.int64),
+                  distances=np.asarray(entry["distances"], float),
+                  weights=np.asarray(entry["weights"], float))
+
+
 def region_entry(region: Region, scale: float) -> dict:
     """The rig's ``"regions"`` entry of one region (JSON-ready; distances to 6 digits of scale)."""
     return {
@@ -86,6 +101,7 @@ def animation_data(vertices: np.ndarray, faces: np.ndarray, rig: Mapping, *,
     notes = rots.pop("notes", {})
     notes.update(builder.notes)
     return {
+        "motion_model": MOTION_MODEL,
         "regions": {k: region_entry(r, scale) for k, r in regions.items()},
         "facedeftables": {str(k): table_entry(t) for k, t in sorted(tables.items())},
         "rotations": rotations_entry(rots, scale),
@@ -135,11 +151,19 @@ def rebuild_fdp(builder: RegionBuilder, rig: Mapping, fdp_id: str,
     # FAP 3 is a rotation entry when the rig was built with the jaw hinge.
     jaw = "rotation" if "3" in rots else "translation"
     exclude = {3} if jaw == "rotation" else set()
-    new_tables = facedeftable.build_tables({fdp_id: region}, rig, exclude=exclude)
-    for fap in facedeftable.faps_of(fdp_id):
+    # The FAPs that move the same way share their weights out (facedeftable.blend_group): the
+    # whole group of each of the FDP's FAPs is made again, from the rig's other regions.
+    own = set(facedeftable.faps_of(fdp_id))
+    group = {f for g in facedeftable.groups_of(facedeftable.translation_faps())
+             if own & set(g) for f in g}
+    others = {facedeftable.translation_faps()[f][0] for f in group} - {fdp_id}
+    group_regions = {fdp: stored_region(fdp, regions[fdp]) for fdp in others if fdp in regions}
+    group_regions[fdp_id] = region
+    new_tables = facedeftable.build_tables(group_regions, rig, exclude=exclude)
+    for fap in sorted(group):
         if fap in new_tables:
             tables[str(fap)] = table_entry(new_tables[fap])
-        else:
+        elif fap in own:
             tables.pop(str(fap), None)
     driven = [str(f) for f in rotations.rotation_faps_of(fdp_id)]
     if driven:

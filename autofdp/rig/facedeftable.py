@@ -13,7 +13,7 @@ MNS, and we follow the table.
 from __future__ import annotations
 
 import logging
-from collections.abc import Collection, Mapping
+from collections.abc import Collection, Mapping, Sequence
 from dataclasses import dataclass
 from functools import cache
 
@@ -112,14 +112,78 @@ def build_tables(regions: Mapping, rig: Mapping, *,
     """
     frame = FaceFrame.from_dict(rig["frame"])
     labelled = rig.get("fdp", {})
+    faps = [fap for fap, (fdp, _, _) in translation_faps().items()
+            if fap not in exclude and fdp in regions and fdp in labelled]
     out = {}
-    for fap, (fdp, _, _) in translation_faps().items():
-        if fap in exclude or fdp not in regions or fdp not in labelled:
-            continue
-        region = regions[fdp]
-        out[fap] = build_table(fap, region.vertices, region.weights, frame)
+    for group in groups_of(faps):
+        group_regions = [regions[translation_faps()[fap][0]] for fap in group]
+        for fap, region, weights in zip(group, group_regions, blend_group(group_regions),
+                                        strict=True):
+            out[fap] = build_table(fap, region.vertices, weights, frame)
     logger.debug("%d FaceDefTables", len(out))
     return out
+
+
+#: Exponent of the inverse-distance (Shepard) share between the FDPs of one group.
+SHEPARD_POWER = 2.0
+
+
+def blend_group(regions: Sequence) -> list[np.ndarray]:
+    """Smooth weights for the regions of FDPs moved the same way (one unit, one direction).
+
+    Played as they are, two such regions add up where they overlap (lips joined by triangles:
+    2.4 and 8.3 a millimetre apart move the corner twice as far as either FAP says); pinning
+    each FDP's vertex to 0 in the others' regions stops that but leaves dimples, a vertex
+    still while its neighbours move. Here each region's weight is shared out instead:
+
+    ``W_k(x) = E(x) * s_k(x) / sum_m s_m(x)``, ``s_m = phi_m / d_m ** SHEPARD_POWER``,
+    ``E = 1 - prod_m (1 - phi_m)``,
+
+    with ``phi_m`` a region's own weight (its fall-off, barriers and side fade) and ``d_m`` the
+    geodesic distance to its FDP. So ``W_k`` is exactly 1 at FDP k and 0 at every other FDP of
+    the group (each FAP still moves its own point by its value), the group's weights sum to
+    ``E <= 1`` everywhere (equal values never add up), and every weight is a smooth function of
+    the distances: no vertex is singled out.
+
+    Parameters
+    ----------
+    regions : sequence of Region
+        The group's regions (``vertices``, ``distances``, ``weights``, FDP ``vertex`` first).
+
+    Returns
+    -------
+    list of (k_i,) float64
+        The new weight of each region's vertices, in its own order.
+    """
+    if len(regions) == 1:
+        return [np.asarray(regions[0].weights, float)]
+    ids = np.unique(np.concatenate([np.asarray(r.vertices, np.int64) for r in regions]))
+    n = len(ids)
+    phi = np.zeros((len(regions), n))
+    dist = np.full((len(regions), n), np.inf)
+    for k, region in enumerate(regions):
+        at = np.searchsorted(ids, region.vertices)
+        phi[k, at] = region.weights
+        dist[k, at] = region.distances
+    at_fdp = dist <= 0.0  # an FDP's own vertex (and its welded copies)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        share = phi / np.where(at_fdp, 1.0, dist) ** SHEPARD_POWER
+    owned = at_fdp.any(axis=0)
+    share[:, owned] = at_fdp[:, owned].astype(float)
+    total = share.sum(axis=0)
+    share = np.divide(share, total, out=np.zeros_like(share), where=total > 0)
+    envelope = 1.0 - np.prod(1.0 - np.clip(phi, 0.0, 1.0), axis=0)
+    blended = share * envelope
+    return [blended[k, np.searchsorted(ids, r.vertices)] for k, r in enumerate(regions)]
+
+
+def groups_of(faps: Collection[int]) -> list[list[int]]:
+    """The FAPs that move their points the same way: one unit and one Table C-1 direction."""
+    groups: dict[tuple, list[int]] = {}
+    for fap in sorted(faps):
+        _, unit, direction = translation_faps()[fap]
+        groups.setdefault((unit, direction), []).append(fap)
+    return list(groups.values())
 
 
 def blend_weights(tables: Mapping, fdp_vertex: Mapping[str, int], n_vertices: int,
