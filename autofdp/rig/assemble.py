@@ -29,6 +29,101 @@ def round_sig(values: np.ndarray, scale: float, digits: int = 6) -> list:
 MOTION_MODEL = 2
 
 
+#: A separate part rides on the skin when some vertex of it is within this distance of the
+#: skin (ES0): lashes and eye films along the lids (MakeHuman's eyelash helpers float up to
+#: 0.08 ES0 off the lid), brows made as their own meshes.
+ATTACH_REACH = 0.1
+
+
+def attached_parts(builder: RegionBuilder, rots: Mapping) -> tuple[np.ndarray, np.ndarray]:
+    """Vertices of the separate parts that ride on the skin, and the skin vertex each follows.
+
+    The skin is the part holding most FDP vertices. A part rides on it when it comes within
+    :data:`ATTACH_REACH` of it and is neither an eyeball (its own rotations) nor inside the
+    mouth (teeth, gums and tongue: the skull's, or the jaw's when the jaw carries them). Each of
+    its vertices then moves as the nearest skin vertex does, in every table and rotation.
+
+    Returns
+    -------
+    part_vertices : (a,) int64
+    skin_vertices : (a,) int64
+        The skin vertex each follows.
+    """
+    from scipy.spatial import cKDTree
+
+    labels = rotations.components(builder)
+    used = np.zeros(len(builder.vertices), bool)
+    used[np.asarray(builder.solver.faces).ravel()] = True
+    fdp = builder.rig["fdp"]
+    owned = [builder.fdp_vertex(i) for i in fdp if not fdp[i].get("interior")]
+    skin = np.bincount(labels[owned]).argmax()
+    skin_ids = np.flatnonzero((labels == skin) & used)
+    reach = ATTACH_REACH * builder.fapu["ES0"]
+    tree = cKDTree(builder.vertices[skin_ids])
+    candidates = np.flatnonzero((labels != skin) & used)
+    if len(candidates) == 0:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64)
+    dist, nearest = tree.query(builder.vertices[candidates])
+    # Parts already moved as wholes: eyeballs (23-26) and what the jaw carries (3).
+    taken = np.zeros(len(builder.vertices), bool)
+    for key, entry in rots.items():
+        if key != "notes" and entry.get("kind") in ("eyeball", "jaw"):
+            ids = np.asarray(entry["vertices"], np.int64)
+            taken[ids[labels[ids] != skin]] = True
+    part_of = labels[candidates]
+    close = np.zeros(labels.max() + 1, bool)
+    close[np.unique(part_of[dist <= reach])] = True
+    blocked = np.zeros(labels.max() + 1, bool)
+    blocked[np.unique(labels[taken])] = True
+    blocked[_mouth_parts(builder, labels, skin)] = True
+    keep = close[part_of] & ~blocked[part_of]
+    return candidates[keep].astype(np.int64), skin_ids[nearest[keep]].astype(np.int64)
+
+
+def _mouth_parts(builder: RegionBuilder, labels: np.ndarray, skin: int) -> np.ndarray:
+    """Parts whose centre is inside the mouth: behind the lips, between the corners."""
+    fdp = builder.rig["fdp"]
+    face = builder.face_coords
+    need = [i for i in ("8.1", "8.2", "8.3", "8.4", "2.1") if i in fdp]
+    if len(need) < 5:
+        return np.zeros(0, np.int64)
+    pts = {i: face[builder.fdp_vertex(i)] for i in need}
+    counts = np.bincount(labels)
+    centres = np.stack([np.bincount(labels, weights=face[:, k]) for k in range(3)], 1) / \
+        np.maximum(counts, 1)[:, None]
+    half = 0.5 * abs(pts["8.3"][0] - pts["8.4"][0])
+    inside = ((np.abs(centres[:, 0]) < 1.2 * half)
+              & (centres[:, 1] < pts["8.1"][1] + 0.5 * half) & (centres[:, 1] > pts["2.1"][1])
+              & (centres[:, 2] < min(pts["8.1"][2], pts["8.2"][2])))
+    inside[skin] = False
+    return np.flatnonzero(inside)
+
+
+def carry_attached_parts(tables: Mapping[int, facedeftable.FaceDefTable], rots: dict,
+                         parts: np.ndarray, skin: np.ndarray) -> None:
+    """Give each attached part vertex its skin vertex's rows (in place)."""
+    if len(parts) == 0:
+        return
+    for table in tables.values():
+        row = np.full(int(max(table.vertices.max(), skin.max())) + 1, -1)
+        row[table.vertices] = np.arange(len(table.vertices))
+        found = row[skin]
+        take = found >= 0
+        table.vertices = np.concatenate([table.vertices, parts[take]])
+        table.motion = np.concatenate([table.motion, table.motion[found[take]]])
+    for key, entry in rots.items():
+        if key == "notes" or entry.get("kind") not in ("lid",):
+            continue
+        ids = np.asarray(entry["vertices"], np.int64)
+        row = np.full(int(max(ids.max(), skin.max())) + 1, -1)
+        row[ids] = np.arange(len(ids))
+        found = row[skin]
+        take = found >= 0
+        entry["vertices"] = np.concatenate([ids, parts[take]])
+        entry["weights"] = np.concatenate([np.asarray(entry["weights"], float),
+                                           np.asarray(entry["weights"], float)[found[take]]])
+
+
 def stored_region(fdp: str, entry: Mapping) -> Region:
     """A :class:`Region` back from the rig's ``"regions"`` entry (rounded as stored)."""
     return Region(fdp=fdp, vertex=int(entry["vertex"]), radius=float(entry["radius"]),
@@ -93,10 +188,13 @@ def animation_data(vertices: np.ndarray, faces: np.ndarray, rig: Mapping, *,
     if builder is None:
         builder = RegionBuilder(vertices, faces, rig, falloff=falloff, barriers=barriers)
     regions = builder.build_all(progress)
-    exclude = {3} if jaw == "rotation" else set()
-    tables = facedeftable.build_tables(regions, rig, exclude=exclude)
     rots = rotations.build_rotations(builder.vertices, builder.solver.faces, rig, regions,
                                      jaw=jaw, builder=builder)
+    # A FAP played as a rotation (the jaw, the lids) has no FaceDefTable.
+    exclude = {int(k) for k in rots if k != "notes"}
+    tables = facedeftable.build_tables(regions, rig, exclude=exclude)
+    parts, skin = attached_parts(builder, rots)
+    carry_attached_parts(tables, rots, parts, skin)
     scale = float(rig["fapu"]["ES0"])
     notes = rots.pop("notes", {})
     notes.update(builder.notes)
@@ -148,9 +246,9 @@ def rebuild_fdp(builder: RegionBuilder, rig: Mapping, fdp_id: str,
     region = builder.build(fdp_id, radius)
     scale = float(rig["fapu"]["ES0"])
     regions[fdp_id] = region_entry(region, scale)
-    # FAP 3 is a rotation entry when the rig was built with the jaw hinge.
+    # FAP 3 is a rotation entry when the rig was built with the jaw hinge; so are the lids.
     jaw = "rotation" if "3" in rots else "translation"
-    exclude = {3} if jaw == "rotation" else set()
+    exclude = {int(k) for k in rots if k != "notes"}
     # The FAPs that move the same way share their weights out (facedeftable.blend_group): the
     # whole group of each of the FDP's FAPs is made again, from the rig's other regions.
     own = set(facedeftable.faps_of(fdp_id))

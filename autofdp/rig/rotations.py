@@ -59,10 +59,20 @@ JAW_CORNER_BLEND = 0.3
 HINGE_ESTIMATE = (0.0, -0.45, -1.0)
 
 
+#: A part is another shell of an eyeball when its sphere's centre is within this fraction of the
+#: ball's radius of the ball's, its radius within this ratio of the ball's, and it has a vertex
+#: within this angle (degrees) of the pupil's direction from the centre.
+SHELL_CENTER_TOLERANCE = 0.15
+SHELL_RADIUS_RATIO = 1.25
+SHELL_PUPIL_ANGLE = 10.0
+
+
 def rotation_faps_of(fdp_id: str) -> list[int]:
     """The rotational FAPs whose entry depends on feature point ``fdp_id``."""
-    return {"3.5": [23, 25], "3.6": [24, 26], "7.1": [48, 49, 50],
-            "2.1": [3, 48, 49, 50], "2.13": [3], "2.14": [3]}.get(fdp_id, [])
+    return {"3.5": [19, 21, 23, 25], "3.6": [20, 22, 24, 26], "7.1": [48, 49, 50],
+            "2.1": [3, 48, 49, 50], "2.13": [3], "2.14": [3],
+            "3.1": [19], "3.3": [21], "3.7": [19, 21], "3.11": [19, 21],
+            "3.2": [20], "3.4": [22], "3.8": [20, 22], "3.12": [20, 22]}.get(fdp_id, [])
 
 
 def fit_sphere(points: np.ndarray) -> tuple[np.ndarray, float, float]:
@@ -146,14 +156,28 @@ def find_eyeball(vertices: np.ndarray, labels: np.ndarray, pupil: np.ndarray,
     # bulges a little beyond the sclera's sphere); they cover the pupil. Overlays that sit on the
     # ball along the lids (tear film, occlusion shells) are rings around the opening: they do
     # not cover the pupil and stay with the lids.
+    # A second shell of the same ball (ICT: the sclera inside a clear cornea-and-sclera shell)
+    # is a sphere about the same centre, of about the same radius, that covers the pupil's
+    # direction: it turns with the ball. The films along the lids are concentric too but are
+    # rings around the opening, so they do not cover the pupil's direction.
+    gaze = (pupil - center) / max(np.linalg.norm(pupil - center), 1e-30)
     parts = [comp]
     for other in candidates:
         ids = np.flatnonzero(labels == other)
         reach = np.linalg.norm(vertices[ids] - center, axis=1).max() / radius
         gap = np.min(np.linalg.norm(vertices[ids] - pupil, axis=1)) / radius
         own = gap == 0.0  # the pupil's own component (the iris, the cornea)
+        shell = False
+        if len(ids) >= 8:
+            o_center, o_radius, o_rms = fit_sphere(vertices[ids])
+            rays = vertices[ids] - center
+            cos = (rays @ gaze) / np.maximum(np.linalg.norm(rays, axis=1), 1e-30)
+            shell = (np.linalg.norm(o_center - center) < SHELL_CENTER_TOLERANCE * radius
+                     and 1 / SHELL_RADIUS_RATIO < o_radius / radius < SHELL_RADIUS_RATIO
+                     and o_rms <= EYEBALL_MAX_RESIDUAL * o_radius
+                     and cos.max() > np.cos(np.radians(SHELL_PUPIL_ANGLE)))
         if other != comp and sizes[other] < sizes[comp] * 2 and (
-                (own and reach < 1.3) or (gap < 0.2 and reach < 1.05)):
+                (own and reach < 1.3) or (gap < 0.2 and reach < 1.05) or shell):
             parts.append(other)
     return center, np.flatnonzero(np.isin(labels, parts)).astype(np.int64)
 
@@ -276,8 +300,84 @@ def jaw_rotation(builder: RegionBuilder, rig: Mapping, labels: np.ndarray,
     return entry, note
 
 
+#: The eyelids: side -> (upper FAP, upper FDP, lower FAP, lower FDP, the two corners, barrier,
+#: pupil). Table C-1: FAP 19/20 close the top lids (down), 21/22 the bottom lids (up), in IRISD.
+LIDS = {
+    "left": (19, "3.1", 21, "3.3", ("3.7", "3.11"), "left eyelids", "3.5"),
+    "right": (20, "3.2", 22, "3.4", ("3.8", "3.12"), "right eyelids", "3.6"),
+}
+#: How far up (the top lid) or down (the bottom lid) from the lid margin the lid's motion fades
+#: out, in ES0: the top lid's skin reaches the crease under the brow, the bottom lid's the cheek.
+LID_REACH = {"upper": 0.4, "lower": 0.3}
+#: The lid margin travels together between its corners; its motion fades to the corners over
+#: this fraction of the eye's width at each end.
+LID_CORNER_FADE = 0.25
+#: Eyeball radius in ES0 where the mesh has no eyeball to measure (an adult's 12 mm over 63 mm).
+EYEBALL_RADIUS_ESTIMATE = 0.19
+
+
+def lid_rotations(builder: RegionBuilder, rig: Mapping,
+                  eyeball_centers: Mapping[str, np.ndarray]) -> tuple[dict, list[str]]:
+    """FAPs 19-22 as the lids turning about the eyeball's centre; ``(entries, notes)``.
+
+    A lid slides over the eye: its margin travels from corner to corner as one, along the
+    ball. Each lid FAP turns the lid about the face's x axis through the eyeball's centre (an
+    estimate behind the pupil where the mesh has no eyeball) by an angle proportional to the
+    value, set so that 1024 brings the lid's FDP to the other lid's height (IRISD0 is the
+    opening: Table C-1's full closure). The weight is 1 along the margin between the corners,
+    fading to the corners (:data:`LID_CORNER_FADE`) and away from the margin over
+    :data:`LID_REACH` (cosine), on the lid's own side of the eyelid cut only. Lashes and films
+    that ride on a lid follow it (:func:`autofdp.rig.assemble.carry_attached_parts`).
+    """
+    fdp = rig["fdp"]
+    frame, es0, irisd0 = builder.frame, builder.fapu["ES0"], builder.fapu["IRISD0"]
+    barriers = {b.name: b for b in builder.barriers}
+    face = builder.face_coords
+    out: dict = {}
+    notes = []
+    for side, (up_fap, up_fdp, low_fap, low_fdp, corners, name, pupil) in LIDS.items():
+        needed = (up_fdp, low_fdp, *corners)
+        if not all(i in fdp for i in needed) or name not in barriers:
+            notes.append(f"{side} lids: FaceDefTables (no lid cut or lid points to turn about)")
+            continue
+        barrier = barriers[name]
+        if pupil in eyeball_centers:
+            center = np.asarray(eyeball_centers[pupil], float)
+        else:
+            eye = builder.vertices[builder.fdp_vertex(pupil)] if pupil in fdp else \
+                0.5 * (builder.vertices[builder.fdp_vertex(up_fdp)]
+                       + builder.vertices[builder.fdp_vertex(low_fdp)])
+            center = eye - EYEBALL_RADIUS_ESTIMATE * es0 * frame.axes[2]
+        c_face = frame.to_face(center[None])[0]
+        xa, xb = sorted(face[builder.fdp_vertex(c), 0] for c in corners)
+        t = (face[:, 0] - xa) / max(xb - xa, 1e-30)
+        along = smoothstep(t / LID_CORNER_FADE) * smoothstep((1.0 - t) / LID_CORNER_FADE)
+        for fap, point, which, factor in ((up_fap, up_fdp, "upper", barrier.upper_factor),
+                                          (low_fap, low_fdp, "lower", barrier.lower_factor)):
+            reach = LID_REACH[which] * es0
+            margin = builder.cut_solver.distance(barrier.path, max_distance=reach)
+            w = np.where(np.isfinite(margin),
+                         falloff_weights(np.nan_to_num(margin, posinf=reach), reach, "cosine"),
+                         0.0) * along * factor
+            own = builder.fdp_vertex(point)
+            w[own] = 1.0
+            ids = np.flatnonzero(w > 1e-6)
+            y, z = face[own, 1] - c_face[1], face[own, 2] - c_face[2]
+            rho, phi = np.hypot(y, z), np.arctan2(y, z)
+            target = y - irisd0 if which == "upper" else y + irisd0
+            angle = phi - np.arcsin(np.clip(target / max(rho, 1e-30), -1.0, 1.0))
+            # The rig stores a positive rate: the bottom lid turns the other way about -x.
+            axis = frame.axes[0] if angle >= 0 else -frame.axes[0]
+            out[str(fap)] = _entry(point, "lid", center, axis, abs(angle) / 1024.0, ids, w[ids])
+        notes.append(f"{side} lids turn about the "
+                     + ("eyeball's centre" if pupil in eyeball_centers else
+                        f"estimated eyeball centre ({EYEBALL_RADIUS_ESTIMATE} ES0 behind)"))
+    return out, notes
+
+
 def build_rotations(vertices: np.ndarray, faces: np.ndarray, rig: Mapping, regions: Mapping, *,
-                    jaw: str = DEFAULT_JAW, builder: RegionBuilder | None = None) -> dict:
+                    jaw: str = DEFAULT_JAW, builder: RegionBuilder | None = None,
+                    lids: bool = True) -> dict:
     """Rotation entries of the eyeballs, the head and (``jaw="rotation"``) the jaw.
 
     Parameters
@@ -315,6 +415,7 @@ def build_rotations(vertices: np.ndarray, faces: np.ndarray, rig: Mapping, regio
     fdp = rig["fdp"]
 
     found = []
+    centers: dict[str, np.ndarray] = {}
     for pupil_id, faps in (("3.5", (23, 25)), ("3.6", (24, 26))):
         if pupil_id not in fdp:
             notes[f"eyeball {pupil_id}"] = f"no eyeballs: pupil {pupil_id} is not labelled"
@@ -325,6 +426,7 @@ def build_rotations(vertices: np.ndarray, faces: np.ndarray, rig: Mapping, regio
             continue
         center, ids = result
         found.append(pupil_id)
+        centers[pupil_id] = center
         for fap in faps:
             out[str(fap)] = _entry(pupil_id, "eyeball", center, table_axis(fap, frame), AU, ids,
                                    np.ones(len(ids)))
@@ -334,6 +436,11 @@ def build_rotations(vertices: np.ndarray, faces: np.ndarray, rig: Mapping, regio
     for key in [k for k in notes if k.startswith("eyeball ")]:
         if len(found) == 2:
             del notes[key]
+
+    if lids:
+        lid_entries, lid_notes = lid_rotations(builder, rig, centers)
+        out.update(lid_entries)
+        notes["lids"] = "; ".join(lid_notes)
 
     if "7.1" in fdp:
         pivot = v[builder.fdp_vertex("7.1")]
