@@ -53,11 +53,13 @@ from __future__ import annotations
 import logging
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
+from functools import cache
 
 import numpy as np
 import scipy.sparse
 
 from autofdp.errors import RigError
+from autofdp.resources import fap_table
 from autofdp.rig.facedeftable import blend_weights
 
 logger = logging.getLogger(__name__)
@@ -201,6 +203,14 @@ class _Tile:
 
 # ----------------------------------------------------------------------------------------------
 # Building the tables
+
+
+@cache
+def unidirectional_faps() -> np.ndarray:
+    """The FAPs Table C-1 marks unidirectional (``U``: values below 0 mean 0), as column ids."""
+    return np.array(sorted(f for f, row in fap_table().items()
+                           if row["sign"] == "U" and row["kind"] in ("translation", "rotation")),
+                    np.int64)
 
 
 def fapu_scale(fapu: Mapping[str, float], unit: str, where: str) -> float:
@@ -740,6 +750,12 @@ class Deformer:
             raise ValueError(f"values must be (f, {N_COLUMNS}), got {values.shape}")
         if not np.all(np.isfinite(values)):
             raise ValueError("values contain NaN or infinity")
+        unidirectional = unidirectional_faps()
+        if (values[:, unidirectional] < 0).any():
+            # Table C-1's unidirectional FAPs (open_jaw, thrust_jaw, lift_cheek) have no
+            # negative motion: a jaw does not close past shut.
+            values = values.copy()
+            values[:, unidirectional] = np.maximum(values[:, unidirectional], 0)
         return values
 
     def _deform_block(self, values: np.ndarray, out: np.ndarray) -> None:

@@ -192,7 +192,8 @@ def animation_data(vertices: np.ndarray, faces: np.ndarray, rig: Mapping, *,
                                      jaw=jaw, builder=builder)
     # A FAP played as a rotation (the jaw, the lids) has no FaceDefTable.
     exclude = {int(k) for k in rots if k != "notes"}
-    tables = facedeftable.build_tables(regions, rig, exclude=exclude)
+    tables = facedeftable.build_tables(regions, rig, exclude=exclude,
+                                       normals=builder.normals)
     parts, skin = attached_parts(builder, rots)
     carry_attached_parts(tables, rots, parts, skin)
     scale = float(rig["fapu"]["ES0"])
@@ -257,7 +258,8 @@ def rebuild_fdp(builder: RegionBuilder, rig: Mapping, fdp_id: str,
     others = {facedeftable.translation_faps()[f][0] for f in group} - {fdp_id}
     group_regions = {fdp: stored_region(fdp, regions[fdp]) for fdp in others if fdp in regions}
     group_regions[fdp_id] = region
-    new_tables = facedeftable.build_tables(group_regions, rig, exclude=exclude)
+    new_tables = facedeftable.build_tables(group_regions, rig, exclude=exclude,
+                                           normals=builder.normals)
     for fap in sorted(group):
         if fap in new_tables:
             tables[str(fap)] = table_entry(new_tables[fap])

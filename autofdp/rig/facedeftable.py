@@ -20,7 +20,7 @@ from functools import cache
 import numpy as np
 
 from autofdp.fapu import FaceFrame
-from autofdp.resources import fap_table
+from autofdp.resources import fap_table, read_table
 
 logger = logging.getLogger(__name__)
 
@@ -69,8 +69,54 @@ def faps_of(fdp_id: str) -> list[int]:
     return sorted(f for f, (fdp, _, _) in translation_faps().items() if fdp == fdp_id)
 
 
+@cache
+def motion_fields() -> dict[int, str]:
+    """``{fap: "tangent" | "normal"}`` from ``autofdp/data/motion_fields.csv``."""
+    return {int(row["fap"]): row["field"] for row in read_table("motion_fields.csv")}
+
+
+#: A per-vertex direction whose component along the table's is below this (the surface turned
+#: nearly edge-on to the FAP's motion) falls back to the table's direction.
+MIN_ALONG = 0.5
+
+
+def field_directions(axis: np.ndarray, normals: np.ndarray, field: str) -> np.ndarray:
+    """Per-vertex motion directions of a FAP, scaled so each moves ``axis`` by exactly 1.
+
+    Parameters
+    ----------
+    axis : (3,) float
+        The FAP's unit direction, mesh coordinates.
+    normals : (k, 3) float
+        Unit vertex normals of the region's vertices (zero where unknown).
+    field : str
+        ``"tangent"`` (``axis`` projected onto the tangent plane) or ``"normal"``.
+
+    Returns
+    -------
+    (k, 3) float64
+        ``d_i`` with ``d_i . axis == 1``: the table's component of the motion is kept, the rest
+        follows the surface. Vertices where that needs a direction more than 60 degrees off
+        ``axis`` get ``axis`` itself.
+    """
+    normals = np.asarray(normals, float)
+    if field == "tangent":
+        d = axis[None, :] - (normals @ axis)[:, None] * normals
+    elif field == "normal":
+        d = normals * np.sign(normals @ axis)[:, None]
+    else:
+        raise ValueError(f"field must be 'tangent' or 'normal', got {field!r}")
+    length = np.linalg.norm(d, axis=1, keepdims=True)
+    d = np.divide(d, length, out=np.zeros_like(d), where=length > 0)
+    along = d @ axis
+    ok = along >= MIN_ALONG
+    out = np.tile(axis, (len(d), 1))
+    out[ok] = d[ok] / along[ok, None]
+    return out
+
+
 def build_table(fap: int, region_vertices: np.ndarray, weights: np.ndarray,
-                frame: FaceFrame) -> FaceDefTable:
+                frame: FaceFrame, normals: np.ndarray | None = None) -> FaceDefTable:
     """The FaceDefTable of one FAP from its FDP's region.
 
     Parameters
@@ -87,13 +133,19 @@ def build_table(fap: int, region_vertices: np.ndarray, weights: np.ndarray,
     fdp, unit, direction = translation_faps()[fap]
     axis = frame.to_mesh_direction(np.array(direction))
     axis = axis / np.linalg.norm(axis)
-    motion = np.asarray(weights, float)[:, None] * axis[None, :]
+    ids = np.asarray(region_vertices, np.int64)
+    field = motion_fields().get(fap)
+    if field is not None and normals is not None:
+        directions = field_directions(axis, np.asarray(normals)[ids], field)
+    else:
+        directions = np.tile(axis, (len(ids), 1))
+    motion = np.asarray(weights, float)[:, None] * directions
     return FaceDefTable(fap=fap, unit=unit, fdp=fdp,
                         vertices=np.asarray(region_vertices, np.int64), motion=motion)
 
 
-def build_tables(regions: Mapping, rig: Mapping, *,
-                 exclude: Collection[int] = ()) -> dict[int, FaceDefTable]:
+def build_tables(regions: Mapping, rig: Mapping, *, exclude: Collection[int] = (),
+                 normals: np.ndarray | None = None) -> dict[int, FaceDefTable]:
     """FaceDefTables of every translational FAP whose feature point has a region.
 
     Parameters
@@ -103,7 +155,10 @@ def build_tables(regions: Mapping, rig: Mapping, *,
     rig : dict
         The rig (``"frame"``, ``"fdp"``).
     exclude : collection of int
-        FAPs not to tabulate (FAP 3 when the jaw is a rotation, :mod:`autofdp.rig.rotations`).
+        FAPs not to tabulate (those played as rotations, :mod:`autofdp.rig.rotations`).
+    normals : (n, 3) float, optional
+        Unit vertex normals, for the FAPs of ``autofdp/data/motion_fields.csv``; without them
+        every FAP moves along Table C-1's direction.
 
     Returns
     -------
@@ -119,7 +174,7 @@ def build_tables(regions: Mapping, rig: Mapping, *,
         group_regions = [regions[translation_faps()[fap][0]] for fap in group]
         for fap, region, weights in zip(group, group_regions, blend_group(group_regions),
                                         strict=True):
-            out[fap] = build_table(fap, region.vertices, weights, frame)
+            out[fap] = build_table(fap, region.vertices, weights, frame, normals)
     logger.debug("%d FaceDefTables", len(out))
     return out
 

@@ -270,6 +270,14 @@ class RegionBuilder:
 
     # -- set-up -----------------------------------------------------------------------------
 
+    @property
+    def normals(self) -> np.ndarray:
+        """``(n, 3)`` unit vertex normals of the welded surface, per file vertex (computed once)."""
+        if getattr(self, "_normals", None) is None:
+            welded = vertex_normals(self.vertices, self.solver.welded_faces)
+            self._normals = welded[self.solver.rep]
+        return self._normals
+
     def fdp_vertex(self, fdp_id: str) -> int:
         """File-order vertex of a labelled FDP (``rig["fdp"][fdp_id]["vertex"]``)."""
         try:
@@ -333,7 +341,7 @@ class RegionBuilder:
 
     def _build_barriers(self) -> None:
         solver = self.solver
-        normals = vertex_normals(self.vertices, solver.welded_faces)
+        normals = self.normals
         # The FDPs are on the front of the face, so their winding normals point along the face's
         # z on a counter-clockwise wound mesh; a file wound inside out swaps the sides.
         fdp_ids = [self.fdp_vertex(i) for i in self.rig["fdp"]]

@@ -53,10 +53,15 @@ NECK_BLEND = 0.6
 #: behind the jaw corners 2.13/2.14 (the jaw's widest point at the corner's height), in ES0.
 HINGE_BEFORE_EARS = 0.35
 HINGE_BEHIND_JAW_CORNERS = 0.35
-#: Width of the jaw's fade from the lower lip into the upper lip around the mouth corners, MW0.
-JAW_CORNER_BLEND = 0.3
 #: Jaw hinge when neither ears nor jaw corners are labelled (face frame, ES0 from the pupils).
 HINGE_ESTIMATE = (0.0, -0.45, -1.0)
+#: Where the ears are labelled, the hinge goes this fraction of the way from the mouth's height
+#: up to the ear canal's (between the ears' contact points with the face).
+HINGE_TOWARD_CONDYLES = 0.5
+#: Width (ES0) of the jaw's fade across the plane from its hinge to the mouth corners.
+JAW_BLEND = 0.35
+#: Width of the jaw's fade from the lower lip into the upper lip around the mouth corners, MW0.
+JAW_CORNER_BLEND = 0.3
 
 
 #: A part is another shell of an eyeball when its sphere's centre is within this fraction of the
@@ -242,7 +247,8 @@ def jaw_rotation(builder: RegionBuilder, rig: Mapping, labels: np.ndarray,
     # the mouth, a third of the way from the ears' front to the jaw's front edge. (About the
     # condyles themselves, before the ears, the chin would move back more than down.)
     face = {i: frame.to_face(v[builder.fdp_vertex(i)][None])[0] for i in fdp
-            if i in ("2.2", "2.3", "8.3", "8.4", "10.7", "10.8", "2.13", "2.14")}
+            if i in ("2.2", "2.3", "8.3", "8.4", "10.7", "10.8", "10.9", "10.10", "2.13",
+                     "2.14")}
     mouth = [face[i][1] for i in ("2.2", "2.3", "8.3", "8.4") if i in face]
     if "10.7" in face and "10.8" in face:
         depth = 0.5 * (face["10.7"][2] + face["10.8"][2]) + HINGE_BEFORE_EARS * es0
@@ -254,18 +260,31 @@ def jaw_rotation(builder: RegionBuilder, rig: Mapping, labels: np.ndarray,
         depth = HINGE_ESTIMATE[2] * es0
         note = "jaw hinge estimated from the eyes (no ears or jaw corners labelled)"
     height = float(np.mean(mouth)) if mouth else HINGE_ESTIMATE[1] * es0
+    ears = [face[i] for i in ("10.7", "10.8", "10.9", "10.10") if i in face]
+    if len(ears) == 4:
+        # Halfway up to the condyles (level with the ear canal): the axis the opening jaw turns
+        # about sits between the condyles and the rami, as the condyles glide forward.
+        height += HINGE_TOWARD_CONDYLES * (float(np.mean([e[1] for e in ears])) - height)
     hinge = _face_point(frame, [0.0, height, depth])
-    arm = float(np.linalg.norm(chin - hinge))
-    # The lower face: every vertex up to the lower lip moves fully, then a raised-cosine fade
-    # over half an ES0; never above the lip cut (the lips barrier), and not down the neck.
-    lips = [i for i in ("2.3", "8.2") if i in fdp]
-    d_lip = builder.cut_solver.distance([chin_id], max_distance=2.5 * es0)
-    core = max([d_lip[builder.fdp_vertex(i)] for i in lips if np.isfinite(
-        d_lip[builder.fdp_vertex(i)])] + [0.0]) * 1.05 or 0.75 * es0
-    reach = core + 0.5 * es0
-    w = np.where(d_lip <= core, 1.0, falloff_weights(np.clip(d_lip - core, 0, None),
-                                                       reach - core, "cosine"))
-    w[~np.isfinite(d_lip)] = 0.0
+    # Table C-1 moves open_jaw's point down: the rate makes the chin's downward travel the
+    # FAP's distance (its arc, mostly back as well as down, is longer).
+    lever = float(frame.to_face(chin[None])[0, 2] - depth)
+    if not lever > 0.1 * es0:
+        return None, "no jaw rotation: the chin is not in front of the jaw hinge"
+    # The lower jaw: below the plane through the hinge axis and the mouth corners, fading over
+    # JAW_BLEND across it (the cheeks stretch), never above the lip cut, not down the neck.
+    mouth_ids = [builder.fdp_vertex(i) for i in ("8.3", "8.4", "2.4", "2.5") if i in fdp]
+    mouth_point = builder.face_coords[mouth_ids].mean(axis=0) if mouth_ids else \
+        frame.to_face(chin[None])[0] + np.array([0.0, 0.4 * es0, 0.0])
+    tangent = np.array([mouth_point[1] - height, mouth_point[2] - depth])
+    tangent /= max(np.linalg.norm(tangent), 1e-30)
+    below = np.array([tangent[1], -tangent[0]])  # the plane's normal, pointing down-forward
+    if below[0] > 0:
+        below = -below
+    rel = builder.face_coords[:, 1:] - np.array([height, depth])
+    signed = rel @ below
+    w = smoothstep((signed + 0.5 * JAW_BLEND * es0) / (JAW_BLEND * es0))
+    w *= smoothstep(rel[:, 1] / (JAW_BLEND * es0))  # the jaw is in front of its hinge
     # Below the lip cut only, with a fade near the mouth corners as wide as JAW_CORNER_BLEND:
     # the barrier's own narrow band would tear the corners when the jaw turns.
     for barrier in builder.barriers:
@@ -296,7 +315,7 @@ def jaw_rotation(builder: RegionBuilder, rig: Mapping, labels: np.ndarray,
     ids = np.flatnonzero(w > 0)
     w = w[ids]
     w[ids == chin_id] = 1.0
-    entry = _entry("2.1", "jaw", hinge, frame.axes[0], mns0 / 1024.0 / arm, ids, w)
+    entry = _entry("2.1", "jaw", hinge, frame.axes[0], mns0 / 1024.0 / lever, ids, w)
     return entry, note
 
 
@@ -307,11 +326,12 @@ LIDS = {
     "right": (20, "3.2", 22, "3.4", ("3.8", "3.12"), "right eyelids", "3.6"),
 }
 #: How far up (the top lid) or down (the bottom lid) from the lid margin the lid's motion fades
-#: out, in ES0: the top lid's skin reaches the crease under the brow, the bottom lid's the cheek.
-LID_REACH = {"upper": 0.4, "lower": 0.3}
+#: out, in ES0: the top lid moves up to its crease (8-10 mm over 63), the skin above stays; the
+#: bottom lid is lower still.
+LID_REACH = {"upper": 0.15, "lower": 0.1}
 #: The lid margin travels together between its corners; its motion fades to the corners over
 #: this fraction of the eye's width at each end.
-LID_CORNER_FADE = 0.25
+LID_CORNER_FADE = 0.1
 #: Eyeball radius in ES0 where the mesh has no eyeball to measure (an adult's 12 mm over 63 mm).
 EYEBALL_RADIUS_ESTIMATE = 0.19
 
