@@ -124,6 +124,33 @@ def carry_attached_parts(tables: Mapping[int, facedeftable.FaceDefTable], rots: 
                                            np.asarray(entry["weights"], float)[found[take]]])
 
 
+#: The FAPs that move the whole lower jaw, when it turns about a hinge: thrust and shift.
+JAW_TRANSLATIONS = (14, 15)
+
+
+def jaw_carries(tables: dict, rots: Mapping, frame) -> None:
+    """Thrust (14) and shift (15) move what the jaw rotation carries (in place).
+
+    A jaw pushed forward or to the side moves as one bone: the chin, the lower lip, the jaw
+    line and the lower teeth together, weighted as the hinge rotation weights them, not a round
+    region about the chin.
+    """
+    jaw = rots.get("3")
+    if jaw is None:
+        return
+    ids = np.asarray(jaw["vertices"], np.int64)
+    weights = np.asarray(jaw["weights"], float)
+    for fap in JAW_TRANSLATIONS:
+        if fap not in tables:
+            continue
+        _, _, direction = facedeftable.translation_faps()[fap]
+        axis = frame.to_mesh_direction(np.array(direction, float))
+        axis = axis / np.linalg.norm(axis)
+        table = tables[fap]
+        table.vertices = ids.copy()
+        table.motion = weights[:, None] * axis[None, :]
+
+
 def stored_region(fdp: str, entry: Mapping) -> Region:
     """A :class:`Region` back from the rig's ``"regions"`` entry (rounded as stored)."""
     return Region(fdp=fdp, vertex=int(entry["vertex"]), radius=float(entry["radius"]),
@@ -194,6 +221,7 @@ def animation_data(vertices: np.ndarray, faces: np.ndarray, rig: Mapping, *,
     exclude = {int(k) for k in rots if k != "notes"}
     tables = facedeftable.build_tables(regions, rig, exclude=exclude,
                                        normals=builder.normals)
+    jaw_carries(tables, rots, builder.frame)
     parts, skin = attached_parts(builder, rots)
     carry_attached_parts(tables, rots, parts, skin)
     scale = float(rig["fapu"]["ES0"])
