@@ -16,7 +16,7 @@ from autofdp.detect.landmarks import LandmarkDetector
 from autofdp.errors import MeshError
 from autofdp.fapu import FaceFrame, frame_from_axes
 from autofdp.label.backproject import backproject
-from autofdp.label.refine import LEFT_LID, RIGHT_LID
+from autofdp.label.eyes import LEFT_LID, RIGHT_LID
 from autofdp.label.scene import LabelScene
 from autofdp.render.renderer import Camera, framing_camera, look_at
 from autofdp.resources import read_table

@@ -31,7 +31,8 @@ from autofdp.geometry.geodesic import weld_map
 from autofdp.geometry.normals import vertex_normals
 from autofdp.io.mesh import FaceMesh
 from autofdp.label.backproject import combine_views
-from autofdp.label.fdp_map import FdpEstimate, boundary_loops, landmark_rules
+from autofdp.label.eyes import LEFT_LID, RIGHT_LID, covered_eyes
+from autofdp.label.fdp_map import FdpEstimate, landmark_rules, missing_reason
 from autofdp.label.frontal import (
     LEFT_EYE,
     RIGHT_EYE,
@@ -40,17 +41,10 @@ from autofdp.label.frontal import (
     landmark_frame,
 )
 from autofdp.label.head_points import GEOMETRY_CONFIDENCE, head_points
-from autofdp.label.mouth import tongue_points
+from autofdp.label.mouth import surfaces_behind_lips, tongue_points
+from autofdp.label.openings import boundary_loops
 from autofdp.label.orient import MIN_FACE_SCORE, choose_orientation, find_face_box
-from autofdp.label.refine import (
-    LEFT_LID,
-    RIGHT_LID,
-    cast_in_face_frame,
-    covered_eyes,
-    missing_reason,
-    refine_on_geometry,
-    surfaces_behind_lips,
-)
+from autofdp.label.refine import cast_in_face_frame, refine_on_geometry
 from autofdp.label.scene import LabelScene
 from autofdp.label.to_rig import assemble_rig
 from autofdp.label.views import (
@@ -69,7 +63,6 @@ Progress = Callable[[str], None]
 
 #: What a reviewer should know of a tongue point.
 TONGUE_NOTE = "tongue found from the shape behind the lips (no view sees it): check it"
-
 
 
 @dataclass

@@ -25,7 +25,10 @@ import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
+from autofdp.fapu import FaceFrame
 from autofdp.geometry.geodesic import mesh_edges
+from autofdp.label.fdp_map import FdpEstimate
+from autofdp.label.scene import LabelScene
 from autofdp.render.raycast import SurfaceCaster
 
 #: A tongue's dorsum runs at least this far back along the midline (ES0).
@@ -235,3 +238,22 @@ def _patches(ids: np.ndarray, faces: np.ndarray, n: int) -> list[np.ndarray]:
     _, part = connected_components(graph, directed=False)
     sizes = np.bincount(part[ids])
     return [ids[part[ids] == k] for k in np.argsort(-sizes) if sizes[k] > 0]
+
+
+def surfaces_behind_lips(
+    scene: LabelScene, frame: FaceFrame, estimates: dict[str, FdpEstimate], es0: float
+) -> int:
+    """How many surfaces a ray meets within 1 ES0 behind the lips' midline (teeth, tongue...)."""
+    if not {"2.2", "2.3"} <= set(estimates):
+        return 0
+    start = 0.5 * (estimates["2.2"].point + estimates["2.3"].point) - frame.axes[2] * 0.02 * es0
+    direction = -frame.axes[2]
+    count, origin, travelled = 0, start, 0.0
+    for _ in range(8):
+        hits = scene.caster.cast(origin[None], direction[None])
+        if not hits.hit[0] or travelled + hits.distance[0] > es0:
+            break
+        count += 1
+        step = hits.distance[0] + 1e-4 * es0
+        origin, travelled = origin + direction * step, travelled + step
+    return count

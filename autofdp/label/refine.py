@@ -1,11 +1,13 @@
-"""Sharpening labelled feature points on the mesh's own geometry, and what the mesh lacks.
+"""Sharpening labelled feature points on the mesh's own geometry.
 
 The detector is trained on photographs; where the surface is sharper than it, the surface wins
-(the rules themselves are in :mod:`autofdp.label.fdp_map`): eye corners and lid midpoints at the eye
-openings, the inner lip points on the two sides of a lip slit or at the bottom of the lip
-valley, the nose tip, 9.15 and the chin. Also here: whether the eyes are shut or surfaced over
-(the pupils are then estimated), and whether there is anything behind the lips (teeth, tongue).
-All work is in the face frame (x = the face's left, y up, z forward), lengths in ES0.
+(which rule each FDP takes is in ``autofdp/data/fdp_landmarks.csv``, read by
+:mod:`autofdp.label.fdp_map`): eye corners and lid midpoints at the eye openings
+(:mod:`autofdp.label.openings`), the inner lip points on the two sides of a lip slit or at the
+bottom of the lip valley (:mod:`autofdp.label.lips`), the nose tip, 9.15, the jaw corners and
+the chin here. Meshes with closed openings (lips joined by triangles, eyes triangulated over)
+keep the landmark. All work is in the face frame (x = the face's left, y up, z forward), lengths
+in ES0, so that nothing depends on the file's orientation or units.
 """
 
 from __future__ import annotations
@@ -14,127 +16,13 @@ import logging
 
 import numpy as np
 
-from autofdp.detect.landmarks import FaceLandmarks
 from autofdp.fapu import FaceFrame
-from autofdp.label.fdp_map import (
-    FdpEstimate,
-    boundary_loops,
-    find_openings,
-    landmark_rules,
-    lip_contact,
-    refine_chin,
-    refine_corner,
-    refine_deepest_near,
-    refine_jaw_corner,
-    refine_mid,
-    refine_nose_tip,
-    refine_subnasale,
-)
+from autofdp.label.fdp_map import FdpEstimate, landmark_rules
+from autofdp.label.lips import joined_lip_corners, lip_contact_points
+from autofdp.label.openings import boundary_loops, find_openings
 from autofdp.label.scene import LabelScene
-from autofdp.render.renderer import Camera
 
 logger = logging.getLogger(__name__)
-
-#: MediaPipe ids of the eyelid contours (from corner round the upper lid and back), per eye.
-LEFT_LID = (362, 398, 384, 385, 386, 387, 388, 466, 263, 249, 390, 373, 374, 380, 381, 382)
-RIGHT_LID = (33, 246, 161, 160, 159, 158, 157, 173, 133, 155, 154, 153, 145, 144, 163, 7)
-
-
-def covered_eyes(
-    scene: LabelScene, camera: Camera, image: np.ndarray, landmarks: FaceLandmarks
-) -> dict[str, str]:
-    """Pupils to estimate from the eyelid contour, with the reason: ``{"3.5": note}``.
-
-    The iris model is trusted only where the picture shows an iris: a dark disc inside the
-    eyelid contour. Otherwise it answers anyway (it draws open eyes on the Lee Perry-Smith
-    scan's shut ones, and on ICT's untextured eyeballs it put a plausible iris in one eye and
-    not in the other, so the two pupils came from different rules from one run to the next).
-    Then the mesh says why: skin behind the middle of the lids (the ray meets the component
-    most landmarks lie on) means the eye is shut or surfaced over; other geometry there is an
-    eyeball without a visible iris; nothing there, an eye opening left as a hole. Only the
-    first case is a shut eye (the note says "shut", and the lids do not measure IRISD0).
-    """
-    labels = scene.components
-    out: dict[str, str] = {}
-    luminance = image.astype(float) @ np.array([0.299, 0.587, 0.114])
-    face = scene.caster.cast_pixels(camera, landmarks.xy)
-    if not face.hit.any():
-        return out
-    skin = np.bincount(labels[scene.faces[face.face[face.hit], 0]]).argmax()
-    for side, lid, pupil in (("left", LEFT_LID, "3.5"), ("right", RIGHT_LID, "3.6")):
-        contour = landmarks.xy[list(lid)]
-        dark = dark_iris_fraction(luminance, contour)
-        logger.debug("%s eye: dark iris fraction %.3f", side, dark)
-        if dark >= DARK_IRIS_FRACTION:
-            continue
-        middle = scene.caster.cast_pixels(camera, contour.mean(axis=0)[None])
-        if not middle.hit[0]:
-            out[pupil] = (f"{side} eye opening is a hole (no eyeball): pupil estimated as the "
-                          "centre of the eyelid contour")
-        elif labels[scene.faces[middle.face[0], 0]] != skin:
-            out[pupil] = (f"{side} iris not visible (an eyeball without an iris in the picture): "
-                          "pupil estimated as the centre of the eyelid contour")
-        else:
-            out[pupil] = (f"{side} eye shut or surfaced over (no eyeball or iris between the "
-                          "lids): pupil estimated as the centre of the eyelid contour")
-    return out
-
-
-#: Share of dark pixels inside an eye contour that shows an iris (:func:`dark_iris_fraction`).
-DARK_IRIS_FRACTION = 0.08
-
-
-def dark_iris_fraction(luminance: np.ndarray, contour: np.ndarray) -> float:
-    """Share of the pixels inside an eye contour darker than 0.55 of the skin around it.
-
-    An open eye shows a dark iris and pupil (measured 16-42 % on the photo fixture); a shut
-    lid shows skin (0 % on the Lee Perry-Smith scan).
-    """
-    import cv2
-
-    inside = np.zeros(luminance.shape, np.uint8)
-    cv2.fillPoly(inside, [np.round(contour).astype(np.int32)], 1)
-    around = np.zeros_like(inside)
-    centre = contour.mean(axis=0)
-    cv2.fillPoly(around, [np.round((contour - centre) * 1.8 + centre).astype(np.int32)], 1)
-    ring = (around > 0) & (inside == 0)
-    if not ring.any() or not inside.any():
-        return 0.0
-    skin = np.median(luminance[ring])
-    return float((luminance[inside > 0] < 0.55 * skin).mean())
-
-
-def surfaces_behind_lips(
-    scene: LabelScene, frame: FaceFrame, estimates: dict[str, FdpEstimate], es0: float
-) -> int:
-    """How many surfaces a ray meets within 1 ES0 behind the lips' midline (teeth, tongue...)."""
-    if not {"2.2", "2.3"} <= set(estimates):
-        return 0
-    start = 0.5 * (estimates["2.2"].point + estimates["2.3"].point) - frame.axes[2] * 0.02 * es0
-    direction = -frame.axes[2]
-    count, origin, travelled = 0, start, 0.0
-    for _ in range(8):
-        hits = scene.caster.cast(origin[None], direction[None])
-        if not hits.hit[0] or travelled + hits.distance[0] > es0:
-            break
-        count += 1
-        step = hits.distance[0] + 1e-4 * es0
-        origin, travelled = origin + direction * step, travelled + step
-    return count
-
-
-def missing_reason(fdp: str, surfaces_behind_lips: int, tongue: str = "") -> str:
-    """Why ``fdp`` is missing; ``tongue`` is what the tongue search found instead of a tongue."""
-    part = "tongue" if fdp.startswith("6.") else "teeth"
-    if fdp.startswith("6.") and surfaces_behind_lips and tongue:
-        return (f"{tongue}; the mesh has surfaces behind the closed lips: place the tongue points "
-                "in `autofdp review` if one of them is a tongue")
-    if fdp.startswith("6.") or fdp in ("9.8", "9.9", "9.10", "9.11"):
-        if surfaces_behind_lips:
-            return (f"{part} points are not labelled automatically: the mesh has surfaces behind "
-                    "the closed lips, but no view shows them; place them in `autofdp review`")
-        return f"the mesh has no {part} (nothing behind the lips)"
-    return "not found"
 
 
 def refine_on_geometry(
@@ -156,8 +44,8 @@ def refine_on_geometry(
     mids = {"3.1": ("left_eye", True), "3.3": ("left_eye", False), "3.2": ("right_eye", True),
             "3.4": ("right_eye", False), "2.2": ("mouth", True), "2.3": ("mouth", False)}
     if openings.mouth is None and {"8.1", "8.2"} <= set(face_fdp):
-        if not _lip_contact(scene, estimates, face_v, face_fdp, frame, es0):
-            _joined_lips(scene, estimates, face_v, face_fdp, frame, es0)
+        if not lip_contact_points(scene, estimates, face_v, face_fdp, frame, es0):
+            joined_lip_corners(scene, estimates, face_v, face_fdp, frame, es0)
         face_fdp = {i: frame.to_face(e.point[None])[0] for i, e in estimates.items()}
     for fdp, refine in rules.items():
         if fdp not in estimates or estimates[fdp].method.endswith(("lip_contact", "lip_valley")):
@@ -239,76 +127,185 @@ def _midline_profile(
     return _cast_face(scene, frame, local, np.array([0.0, 0.0, -1.0]))
 
 
-def _lip_contact(
-    scene: LabelScene,
-    estimates: dict[str, FdpEstimate],
-    face_v: np.ndarray,
-    face_fdp: dict[str, np.ndarray],
-    frame: FaceFrame,
-    es0: float,
-) -> bool:
-    """Inner-lip points 2.2-2.9 from where the lips touch, when the lips are separate.
+def refine_corner(
+    face_vertices: np.ndarray, loop: np.ndarray, point: np.ndarray, outward: float, es0: float
+) -> np.ndarray:
+    """The opening's corner on the side of ``point``: its sharpest turn near its end along x.
 
-    Returns False (changing nothing) when the lips are joined by triangles.
+    ``outward`` is +1 for a corner at the opening's +x end, -1 for the -x end. Among the loop's
+    vertices within 0.1 ES0 of its extreme along x, the corner is where the loop turns most
+    sharply (the angle between the loop 0.04 ES0 before and after, measured along it, so the
+    mesh's density does not change it). The extreme vertex itself flipped between two vertices
+    5.6 % of ES0 apart at ICT's inner eye corner when the frame turned a fraction of a degree.
     """
-    seeds = [int(np.argmin(np.linalg.norm(face_v - face_fdp[i], axis=1))) for i in ("8.1", "8.2")]
-    slit = lip_contact(face_v, scene.faces, seeds[0], seeds[1], es0)
-    if slit is None:
-        return False
-    upper, lower = face_v[slit.upper], slit.lower_point
+    p = face_vertices[loop]
+    x = outward * p[:, 0]
+    near = np.flatnonzero(x > x.max() - 0.1 * es0)
+    closed = np.vstack([p, p[:1]])
+    arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(closed, axis=0), axis=1))])
+    total = arc[-1]
+    if total <= 0:
+        return p[np.argmax(x)]
 
-    def front_at(x: float) -> tuple[np.ndarray, np.ndarray, int]:
-        # The slit is a band of touching lips going back into the mouth; the lip line the
-        # front sees (and annotators mark: iBUG 62/66 on ICT) is its front edge.
-        found = slit.front_at(x)
-        if found is not None:
-            return found
-        dx = np.abs(upper[:, 0] - x)  # no cut there: the front-most pair of the nearest column
-        near = np.flatnonzero(dx < dx.min() + 0.01 * es0)
-        k = int(near[np.argmax(upper[near, 2] + lower[near, 2])])
-        return upper[k], lower[k], int(slit.lower[k])
+    def at(length: np.ndarray) -> np.ndarray:
+        length = np.mod(length, total)
+        return np.stack([np.interp(length, arc, closed[:, d]) for d in range(3)], axis=1)
 
-    chosen: dict[str, tuple[np.ndarray, int | None]] = {}
-    if (np.abs(upper[:, 0]) < 0.05 * es0).any():  # the frame's x = 0 is the midline
-        up, low, low_vertex = front_at(0.0)
-        chosen["2.2"], chosen["2.3"] = (up, None), (low, low_vertex)
-    # The inner-lip midpoints between the middle and the corners, on their own lip: the
-    # landmark's ray lands in the slit, as near one lip as the other.
-    for fdp in ("2.6", "2.7", "2.8", "2.9"):
-        if fdp in face_fdp:
-            up, low, low_vertex = front_at(face_fdp[fdp][0])
-            chosen[fdp] = (up, None) if fdp in ("2.6", "2.7") else (low, low_vertex)
-    # The inner corners: where the slit ends, the middle of its pairs within 0.02 ES0 of
-    # its outermost one on that side.
-    middle = 0.5 * (upper + lower)
-    for fdp, side in (("2.4", 1.0), ("2.5", -1.0)):
-        if fdp in face_fdp:
-            out = side * middle[:, 0]
-            chosen[fdp] = (middle[out > out.max() - 0.02 * es0].mean(axis=0), None)
-    for fdp, (p, vertex) in chosen.items():
-        if fdp in estimates:
-            estimates[fdp].point = frame.origin + p @ frame.axes
-            estimates[fdp].method = "landmark+lip_contact"
-            estimates[fdp].vertex = vertex
-    return True
+    step = 0.04 * es0
+    before, after = at(arc[near] - step) - p[near], at(arc[near] + step) - p[near]
+    cos = np.einsum("nd,nd->n", before, after) / np.maximum(
+        np.linalg.norm(before, axis=1) * np.linalg.norm(after, axis=1), 1e-300)
+    return p[near[np.argmax(cos)]]  # the smallest angle between the two ways along the loop
 
 
-def _joined_lips(
-    scene: LabelScene,
-    estimates: dict[str, FdpEstimate],
-    face_v: np.ndarray,
-    face_fdp: dict[str, np.ndarray],
-    frame: FaceFrame,
-    es0: float,
-) -> None:
-    """Inner-lip corners on lips joined by triangles: the deepest points of the lip valley.
+def refine_mid(
+    face_vertices: np.ndarray, loop: np.ndarray, point: np.ndarray, upper: bool
+) -> np.ndarray:
+    """The opening's edge above (``upper``) or below it, halfway between its two ends.
 
-    The midpoints 2.2/2.3 keep their landmarks: between them a joined mesh spans the mouth's
-    inside, whose deepest point is neither lip.
+    MPEG-4 puts 3.1-3.4 at the centre of the eyelid and 2.2/2.3 at the middle of the lips:
+    the opening's own ends define "centre" better than the landmark's x.
     """
-    used = face_v[scene.used]
-    for fdp in ("2.4", "2.5"):
-        if fdp in estimates:
-            p = refine_deepest_near(used, face_fdp[fdp], 0.08 * es0)
-            estimates[fdp].point = frame.origin + p @ frame.axes
-            estimates[fdp].method = "landmark+lip_valley"
+    p = face_vertices[loop]
+    point = point.copy()
+    point[0] = 0.5 * (p[:, 0].min() + p[:, 0].max())
+    center_y = 0.5 * (p[:, 1].max() + p[:, 1].min())
+    side = p[:, 1] >= center_y if upper else p[:, 1] < center_y
+    candidates = p[side]
+    if len(candidates) == 0:
+        return point
+    return candidates[np.argmin(np.abs(candidates[:, 0] - point[0]))]
+
+
+def refine_nose_tip(face_vertices: np.ndarray, point: np.ndarray, es0: float) -> np.ndarray:
+    """The most protruding vertex (largest z) within 0.2 ES0 of ``point``."""
+    near = np.linalg.norm(face_vertices - point, axis=1) < 0.2 * es0
+    if not near.any():
+        return point
+    p = face_vertices[near]
+    return p[np.argmax(p[:, 2])]
+
+
+#: Forward part of the surface normal where the chin point sits: the chin's lower contour as a
+#: frontal photograph shows it (the ICT makers' chin vertex has a normal z of 0.6).
+CHIN_FACING = 0.55
+
+
+def refine_chin(profile: np.ndarray, point: np.ndarray, es0: float) -> np.ndarray:
+    """Where the midline profile, going down over the chin, turns to face 57 degrees down.
+
+    The detector puts 2.1 on the chin's silhouette in the image; on the mesh that is where the
+    surface stops facing the viewer. Taken on the profile and interpolated between its samples
+    (not the lowest vertex above a normal threshold, which jumped from vertex to vertex: 7.9 %
+    of ES0 on a subdivided copy), it moves smoothly with the mesh and the frame.
+
+    Parameters
+    ----------
+    profile : (k, 3) float
+        The midline profile (face frame), sorted by height, as the front sees it.
+    point : (3,) float
+        The landmark's estimate (face frame).
+    es0 : float
+    """
+    window = (profile[:, 1] > point[1] - 0.4 * es0) & (profile[:, 1] < point[1] + 0.15 * es0)
+    p = profile[window]
+    if len(p) < 5:
+        return point
+    tangent = np.gradient(p[:, 1:], axis=0)
+    tangent /= np.maximum(np.linalg.norm(tangent, axis=1, keepdims=True), 1e-300)
+    facing = tangent[:, 0]  # the normal (0, -t_z, t_y) has z = t_y
+    # From the chin's front-most point down, while the profile is continuous (below the
+    # chin the front's rays pass it and land on the neck, far behind).
+    i = int(np.argmax(p[:, 2]))
+    step = np.linalg.norm(np.diff(p, axis=0), axis=1)
+    limit = 4 * np.median(step)
+    while i > 0 and facing[i - 1] >= CHIN_FACING and step[i - 1] < limit:
+        i -= 1
+    if i == 0 or step[i - 1] >= limit:
+        return p[i]
+    # interpolate to the crossing of CHIN_FACING between samples i - 1 and i
+    t = (facing[i] - CHIN_FACING) / max(facing[i] - facing[i - 1], 1e-12)
+    return p[i] + np.clip(t, 0.0, 1.0) * (p[i - 1] - p[i])
+
+
+def refine_jaw_corner(side_hits: np.ndarray, point: np.ndarray, side: float, es0: float) -> float:
+    """Depth (face-frame z) of the jaw corner 2.13/2.14 at the landmark's height.
+
+    The detector puts the jaw corners on the face's outline in the image; back-projected, a
+    point on the outline lands anywhere along the side of the jaw, which the view grazes
+    (15-25 % of ES0 apart between a mesh and its moved copy). The side of the jaw at that
+    height is nearly a wall facing sideways: take the middle of its outermost part, weighted
+    by how near each sample is to the outermost, which a small turn of the frame hardly moves.
+
+    Parameters
+    ----------
+    side_hits : (k, 3) float
+        Surface points (face frame) that rays cast inward from the side met at the landmark's
+        height, in order of depth.
+    point : (3,) float
+        The landmark's estimate (face frame).
+    side : float
+        +1 for the face's left (2.13), -1 for its right.
+    es0 : float
+
+    Returns
+    -------
+    float
+        The depth, or the landmark's own when the rays found no side of the jaw.
+    """
+    out = side * side_hits[:, 0]
+    jaw = out > 0.3 * es0
+    if jaw.sum() < 3:
+        return float(point[2])
+    # The jaw's bulge: the widest hit that is a peak inside the window (behind the jaw the
+    # neck rises toward the ear; where it reaches the window's end it is not a peak), then
+    # the outermost stretch around it.
+    inner = np.zeros(len(out), bool)
+    inner[2:-2] = (out[2:-2] >= out[1:-3]) & (out[2:-2] >= out[3:-1]) & jaw[2:-2]
+    if not inner.any():
+        return float(point[2])
+    top = int(np.argmax(np.where(inner, out, -np.inf)))
+    wall = out > out[top] - 0.03 * es0
+    lo = hi = top
+    while lo > 0 and wall[lo - 1]:
+        lo -= 1
+    while hi < len(out) - 1 and wall[hi + 1]:
+        hi += 1
+    # Weighted by how near the outermost each sample is (no hard cut at the stretch's ends).
+    weight = np.exp(-(((out[top] - out[lo : hi + 1]) / (0.02 * es0)) ** 2))
+    return float(weight @ side_hits[lo : hi + 1, 2] / weight.sum())
+
+
+def refine_subnasale(
+    profile: np.ndarray, point: np.ndarray, nose_tip: np.ndarray, lip_top: np.ndarray
+) -> np.ndarray:
+    """9.15, the bottom middle of the nose: the deepest point of the midline profile.
+
+    Between the nose tip and the upper lip the midline profile runs back under the columella
+    and out again over the philtrum; the junction (subnasale) is its deepest point. The
+    detector's landmark sits on the columella, whose underside the frontal rays graze.
+
+    Parameters
+    ----------
+    profile : (k, 3) float
+        The midline profile as seen from the front (first hits of rays along -z at x = 0),
+        face frame.
+    point, nose_tip, lip_top : (3,) float
+        The landmark's 9.15, 9.3 and 8.1, face frame.
+    """
+    top, bottom = nose_tip[1], lip_top[1]
+    band = (profile[:, 1] < top) & (profile[:, 1] > bottom + 0.25 * (top - bottom))
+    if not top > bottom or band.sum() < 4:
+        return point
+    p = profile[band]
+    p = p[np.argsort(-p[:, 1])]  # from the nose tip down
+    # The profile first runs back under the columella (|dz| > |dy|), then down the philtrum
+    # (|dy| > |dz|): subnasale is where it turns, the first step steeper than 45 degrees
+    # after the deepest run backward.
+    step = np.diff(p, axis=0)
+    back = (step[:, 2] < 0) & (np.abs(step[:, 2]) > np.abs(step[:, 1]))
+    if not back.any():
+        return p[np.argmin(p[:, 2])]
+    after = np.arange(len(step)) > np.flatnonzero(back).max()
+    steep = np.flatnonzero(after & (np.abs(step[:, 1]) >= np.abs(step[:, 2])))
+    return p[steep[0]] if len(steep) else p[np.argmin(p[:, 2])]

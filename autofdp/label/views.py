@@ -56,7 +56,7 @@ def onto_frontal_rays(
     Each view's face outline is a different line on the face, so the views' consensus mixes
     them (the jaw corners' height moved by 5 % of ES0 between a mesh and its moved copy). The
     frontal view's own ray fixes where the point is across the face; the jaw corners then
-    find their depth on the side of the jaw (:func:`autofdp.label.fdp_map.refine_jaw_corner`), the
+    find their depth on the side of the jaw (:func:`autofdp.label.refine.refine_jaw_corner`), the
     others on the surface nearest the ray.
     """
     ids = list(_OUTLINE)
