@@ -22,10 +22,10 @@ from __future__ import annotations
 
 import numpy as np
 import scipy.sparse as sp
-from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
 from autofdp.fapu import FaceFrame
+from autofdp.geometry.components import connected_parts
 from autofdp.geometry.geodesic import mesh_edges
 from autofdp.label.fdp_map import FdpEstimate
 from autofdp.label.scene import LabelScene
@@ -232,10 +232,7 @@ def _patches(ids: np.ndarray, faces: np.ndarray, n: int) -> list[np.ndarray]:
         return []
     mask = np.zeros(n, bool)
     mask[ids] = True
-    edges, _ = mesh_edges(faces, n)
-    edges = edges[mask[edges[:, 0]] & mask[edges[:, 1]]]
-    graph = sp.coo_matrix((np.ones(len(edges)), (edges[:, 0], edges[:, 1])), shape=(n, n))
-    _, part = connected_components(graph, directed=False)
+    part = connected_parts(faces, n, within=mask)
     sizes = np.bincount(part[ids])
     return [ids[part[ids] == k] for k in np.argsort(-sizes) if sizes[k] > 0]
 

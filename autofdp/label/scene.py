@@ -16,6 +16,7 @@ import numpy as np
 import trimesh
 
 from autofdp.errors import MeshError
+from autofdp.geometry.components import connected_parts
 from autofdp.io.mesh import FaceMesh, SurfaceCheck
 from autofdp.render.raycast import SurfaceCaster
 from autofdp.render.renderer import Camera, Renderer, framing_camera
@@ -72,16 +73,12 @@ class LabelScene:
 
     @cached_property
     def components(self) -> np.ndarray:
-        """Connected part of each vertex, ``(n,) int`` (eyeballs, teeth... are separate)."""
-        import scipy.sparse
-        from scipy.sparse.csgraph import connected_components
+        """Connected part of each vertex, ``(n,) int`` (eyeballs, teeth... are separate).
 
-        f = self.surface.faces
-        n = len(self.vertices)
-        edges = np.concatenate([f[:, [0, 1]], f[:, [1, 2]]])
-        graph = scipy.sparse.coo_matrix((np.ones(len(edges)), (edges[:, 0], edges[:, 1])),
-                                        shape=(n, n))
-        return connected_components(graph, directed=False)[1]
+        Computed once, on the whole surface (before :meth:`keep_to_head`), and shared by every
+        stage that asks which part a point is on (skin, head parts, eyes, tongue, the rig).
+        """
+        return connected_parts(self.surface.faces, len(self.vertices))
 
     @cached_property
     def _used_tree(self):
