@@ -11,6 +11,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from autofdp.animate.fapstream import N_COLUMNS, FapStream
+
 # Headless rendering for every test process (pyrender reads this when first imported).
 os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
 
@@ -80,3 +82,24 @@ def closed_boundary_loops(faces: np.ndarray) -> list[np.ndarray]:
         if len(loop) >= 3 and v == start:
             loops.append(np.array(loop))
     return loops
+
+
+def profile_stream(values: dict[int, float], n_frames: int = 1, fps: float = 25) -> FapStream:
+    """A stream of ``n_frames`` identical frames (numbered from 0) transmitting the given
+    low-level FAPs, ``{FAP number (3-68): value in its unit}``; FAP 1/2 not transmitted."""
+    row = np.zeros(N_COLUMNS)
+    row_mask = np.zeros(N_COLUMNS, dtype=bool)
+    for fap, value in values.items():
+        assert 3 <= fap <= 68, f"a low-level FAP, got {fap}"
+        row[fap] = value
+        row_mask[fap] = True
+    return FapStream(
+        version="2.1",
+        name="profile",
+        fps=float(fps),
+        frame_numbers=np.arange(n_frames, dtype=np.int64),
+        values=np.tile(row, (n_frames, 1)),
+        mask=np.tile(row_mask, (n_frames, 1)),
+        viseme=np.full((n_frames, 4), -1, dtype=np.int64),
+        expression=np.full((n_frames, 6), -1, dtype=np.int64),
+    )

@@ -16,7 +16,8 @@ from PIL import Image
 
 from autofdp.animate.animation import animate
 from autofdp.animate.deform import Deformer
-from autofdp.animate.gltf import WEIGHT_UNIT, build_glb, fap_label, target_names
+from autofdp.animate.fapfile import read_fap
+from autofdp.animate.gltf import WEIGHT_UNIT, build_glb, fap_label
 from autofdp.animate.objseq import obj_topology
 from autofdp.animate.sheet import choose_frames
 from autofdp.animate.video import check_size
@@ -124,10 +125,6 @@ def test_mp4_with_wav_and_xface_file(tmp_path: Path, mesh, rig) -> None:
     joy = SHARED_FAP / "xface" / "joy.fap"
     if not joy.is_file():
         pytest.skip("../shared corpus not available")
-    try:
-        from autofdp.animate.fapfile import read_fap
-    except ImportError:
-        pytest.skip("autofdp.animate.fapfile not available yet")
     fap = read_fap(joy)
     rate = 8000
     tone = (0.2 * np.sin(2 * np.pi * 440 * np.arange(rate * 10) / rate) * 32767).astype("<i2")
@@ -151,7 +148,7 @@ def test_glb_round_trip(tmp_path: Path, mesh, rig) -> None:
     s = stream(frames=20, fps=10.0, first=1)
     animate(mesh, rig, s, glb=tmp_path / "face.glb")
     gltf = pygltflib.GLTF2().load(str(tmp_path / "face.glb"))
-    names = target_names(gltf)
+    names = gltf.meshes[0].extras["targetNames"]
     # 2 translations + 2 targets (sin, versine) for each of the eye's 2 rotations, in the
     # deformer's application order (pitch before yaw).
     assert names == ["fap03_open_jaw", "fap31_raise_l_i_eyebrow", "fap25_pitch_l_eyeball_sin",

@@ -168,7 +168,9 @@ def test_ict_eyeballs_head_and_jaw():
     w = np.zeros(len(vertices))
     w[head["vertices"]] = head["weights"]
     assert (w[[rig["fdp"][k]["vertex"] for k in rig["fdp"]]] == 1).all()
-    assert 0 < w.min() or (w == 0).any()
+    assert ((w >= 0) & (w <= 1)).all()
+    height = frame.to_face(vertices)[:, 1]
+    assert (w[height < np.percentile(height, 1)] == 0).all()  # the neck's bottom stays
     assert ((w > 0) & (w < 1)).sum() > 100
     # Jaw: the chin travels MNS0/1024 per unit along its arc; the upper lip stays.
     jaw = rots["3"]

@@ -11,12 +11,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import profile_stream
 
 from autofdp.animate.fapfile import (
-    FapStream,
     fap_info,
     format_info,
-    frames_from_profile,
     read_fap,
     write_fap,
 )
@@ -305,7 +304,7 @@ def test_missing_file_and_directory(tmp_path):
 
 
 def test_write_format(tmp_path):
-    stream = frames_from_profile({3: 100, 4: -12.5, 68: 7}, n_frames=2, fps=12.5)
+    stream = profile_stream({3: 100, 4: -12.5, 68: 7}, n_frames=2, fps=12.5)
     stream.name = "two words"
     stream.mask[1, 1] = True
     stream.viseme[1] = [10, 14, 21, 1]
@@ -322,7 +321,7 @@ def test_write_format(tmp_path):
 def test_write_replaces_existing_file_and_leaves_no_temp(tmp_path):
     path = tmp_path / "out.fap"
     path.write_text("old")
-    write_fap(frames_from_profile({3: 1}), path)
+    write_fap(profile_stream({3: 1}), path)
     assert read_fap(path).values[0, 3] == 1
     assert sorted(p.name for p in tmp_path.iterdir()) == ["out.fap"]
 
@@ -330,7 +329,7 @@ def test_write_replaces_existing_file_and_leaves_no_temp(tmp_path):
 def test_write_into_missing_directory(tmp_path):
     target = tmp_path / "nope" / "out.fap"
     with pytest.raises(OutputError, match="does not exist"):
-        write_fap(frames_from_profile({3: 1}), target)
+        write_fap(profile_stream({3: 1}), target)
     assert not target.parent.exists()
 
 
@@ -338,7 +337,7 @@ def test_write_onto_a_directory_leaves_nothing(tmp_path):
     target = tmp_path / "dir.fap"
     target.mkdir()
     with pytest.raises(OutputError, match="is a directory"):
-        write_fap(frames_from_profile({3: 1}), target)
+        write_fap(profile_stream({3: 1}), target)
     assert target.is_dir() and not any(target.iterdir())
     assert sorted(p.name for p in tmp_path.iterdir()) == ["dir.fap"]  # no temp file left
 
@@ -351,7 +350,7 @@ def test_write_into_read_only_directory(tmp_path):
     directory.chmod(0o555)
     try:
         with pytest.raises(OutputError, match="cannot write"):
-            write_fap(frames_from_profile({3: 1}), directory / "out.fap")
+            write_fap(profile_stream({3: 1}), directory / "out.fap")
         assert not any(directory.iterdir())
     finally:
         directory.chmod(0o755)
@@ -364,20 +363,20 @@ def test_write_when_the_directory_refuses_files(tmp_path, monkeypatch):
 
     monkeypatch.setattr(tempfile, "mkstemp", refuse)
     with pytest.raises(OutputError, match="Permission denied"):
-        write_fap(frames_from_profile({3: 1}), tmp_path / "out.fap")
+        write_fap(profile_stream({3: 1}), tmp_path / "out.fap")
     assert not any(tmp_path.iterdir())
 
 
 def test_written_file_has_the_umask_mode(tmp_path):
     path = tmp_path / "out.fap"
-    write_fap(frames_from_profile({3: 1}), path)
+    write_fap(profile_stream({3: 1}), path)
     umask = os.umask(0o022)
     os.umask(umask)
     assert stat.S_IMODE(path.stat().st_mode) == 0o666 & ~umask
 
 
 def test_write_rejects_inconsistent_stream(tmp_path):
-    stream = frames_from_profile({3: 1})
+    stream = profile_stream({3: 1})
     stream.mask[0, 2] = True  # FAP 2 masked but expression fields are -1
     with pytest.raises(ValueError, match="expression"):
         write_fap(stream, tmp_path / "out.fap")
@@ -399,15 +398,7 @@ def test_fap_info_and_format_info():
     assert "3-20, 23-26, 31-42, 48-60, 63 (48 in all)" in text
 
 
-def test_frames_from_profile():
-    stream = frames_from_profile({3: 200, 19: -50}, n_frames=4, fps=10)
-    assert isinstance(stream, FapStream)
+def test_stream_properties():
+    stream = profile_stream({3: 200, 19: -50}, n_frames=4, fps=10)
     assert stream.n_frames == 4 and stream.duration == pytest.approx(0.4)
-    assert stream.frame_numbers.tolist() == [0, 1, 2, 3]
     assert stream.faps_used == [3, 19]
-    assert (stream.values[:, 3] == 200).all() and (stream.values[:, 19] == -50).all()
-    assert stream.values.sum() == 4 * 150
-    with pytest.raises(ValueError, match="low-level"):
-        frames_from_profile({2: 1})
-    with pytest.raises(ValueError, match="n_frames"):
-        frames_from_profile({3: 1}, n_frames=0)

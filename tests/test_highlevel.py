@@ -9,8 +9,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import profile_stream
 
-from autofdp.animate.fapfile import FapStream, frames_from_profile, read_fap
+from autofdp.animate.fapfile import FapStream, read_fap
 from autofdp.animate.highlevel import ProfileError, bundled_path, expand_highlevel, load_profiles
 
 SHARED = Path(__file__).resolve().parents[1].parent / "shared"
@@ -36,7 +37,7 @@ def visemes():
 
 def stream_with(n_frames: int = 1, *, expression=None, viseme=None, low=None) -> FapStream:
     """A stream of identical frames with the given FAP 2 / FAP 1 fields and low-level FAPs."""
-    stream = frames_from_profile(low or {}, n_frames=n_frames)
+    stream = profile_stream(low or {}, n_frames=n_frames)
     if expression is not None:
         stream.expression = np.tile(np.asarray(expression), (n_frames, 1))
         stream.mask[:, 2] = True
@@ -194,7 +195,7 @@ def test_greta_single_field_viseme_is_select1_at_full_blend(tmp_path, visemes):
 
 
 def test_no_highlevel_leaves_values_unchanged():
-    stream = frames_from_profile({3: 7, 60: -2}, n_frames=3)
+    stream = profile_stream({3: 7, 60: -2}, n_frames=3)
     out = expand_highlevel(stream, expressions={}, visemes={})  # empty tables: never consulted
     assert np.array_equal(out, stream.values) and out is not stream.values
 

@@ -12,12 +12,14 @@ Ground truths:
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import cv2
 import numpy as np
+import pyrender
 import pytest
+import skimage.data
+import trimesh
 
 from autofdp.detect.landmarks import (
     LANDMARK_COUNT,
@@ -55,8 +57,7 @@ def detector() -> LandmarkDetector:
 
 @pytest.fixture(scope="module")
 def astronaut() -> np.ndarray:
-    skimage_data = pytest.importorskip("skimage.data")
-    return skimage_data.astronaut()
+    return skimage.data.astronaut()
 
 
 @pytest.fixture(scope="module")
@@ -77,9 +78,6 @@ def _render(parts, *, yaw=0.0, pitch=0.0, size=512, yfov=0.5, centre=None, textu
     parts: list of (trimesh.Trimesh, rgb or None). Returns the image (size, size, 3) uint8 and a
     function projecting (n, 3) mesh points to (n, 2) pixels (origin top-left).
     """
-    os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
-    pyrender = pytest.importorskip("pyrender")
-    import trimesh
 
     rot = _rotation(yaw, pitch)
     allv = np.concatenate([np.asarray(m.vertices) for m, _ in parts])
@@ -128,7 +126,6 @@ def _render(parts, *, yaw=0.0, pitch=0.0, size=512, yfov=0.5, centre=None, textu
 
 @pytest.fixture(scope="module")
 def canonical_with_iris():
-    trimesh = pytest.importorskip("trimesh")
     mesh = trimesh.load(CANONICAL / "face_model_with_iris.obj", process=False)
     v = np.asarray(mesh.vertices)
     face = trimesh.Trimesh(v, mesh.faces[:898], process=False)
@@ -171,7 +168,6 @@ def test_canonical_iris_rim_order(detector, canonical_with_iris):
 
 # ---------------------------------------------------------------------------- fixture face
 def test_fixture_front(detector):
-    trimesh = pytest.importorskip("trimesh")
     mesh = trimesh.load(FIXTURE, process=False, maintain_order=True)
     image, project = _render([(mesh, None)], textured=True)
     lm = detector.detect(image)
@@ -184,7 +180,6 @@ def test_fixture_front(detector):
 @pytest.mark.parametrize(("yaw", "pitch"), VIEWS[1:])
 def test_fixture_turned(detector, yaw, pitch):
     """The demo face must be found when turned by +-30 deg yaw or +-20 deg pitch."""
-    trimesh = pytest.importorskip("trimesh")
     mesh = trimesh.load(FIXTURE, process=False, maintain_order=True)
     image, project = _render([(mesh, None)], yaw=yaw, pitch=pitch, textured=True)
     lm = detector.detect(image)
@@ -196,7 +191,6 @@ def test_fixture_turned(detector, yaw, pitch):
 @pytest.mark.parametrize("yaw", [30, -30])
 def test_confidence_drops_on_the_far_cheek(detector, yaw):
     """Turned by +yaw the face's left cheek (454, 323...) turns away from the camera."""
-    trimesh = pytest.importorskip("trimesh")
     mesh = trimesh.load(FIXTURE, process=False, maintain_order=True)
     image, _ = _render([(mesh, None)], yaw=yaw, textured=True)
     conf = landmark_confidence(detector.detect(image), image.shape)
@@ -289,7 +283,7 @@ def test_no_face_is_falsy_with_reason(detector, kind):
     if kind == "grey":
         image = np.full((480, 640, 3), 128, np.uint8)
     else:
-        image = pytest.importorskip("skimage.data").coffee()
+        image = skimage.data.coffee()
     lm = detector.detect(image)
     assert not lm
     assert "no face" in lm.reason and lm.xy.shape == (0, 2)

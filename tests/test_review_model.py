@@ -20,7 +20,7 @@ import pytest
 from autofdp.fapu import face_frame, measure_fapu
 from autofdp.io.mesh import FaceMesh, load_mesh
 from autofdp.io.rigfile import dumps_rig, read_rig
-from autofdp.resources import fap_table, fdp_points, read_table
+from autofdp.resources import fdp_points, read_table
 from autofdp.review.model import LOW_CONFIDENCE, ReviewModel, fapu_value, fdp_sort_key
 from autofdp.rig.facedeftable import faps_of
 from autofdp.workflow import keep_manual_fdps
@@ -281,12 +281,12 @@ def test_nearest_fdp_and_vertex(opened):
 
 def test_faps_for_reads_table_c1(opened):
     model, _ = opened
-    expected = sorted(f for f, row in fap_table().items() if row["fdp"] == "2.1")
-    assert model.faps_for("2.1") == expected and 3 in expected
+    # Table C-1: open_jaw, thrust_jaw, shift_jaw move 2.1; the left eyeball's yaw, pitch, thrust
+    # and the pupil's dilation move 3.5; no FAP moves 11.6 (the back of the skull).
+    assert model.faps_for("2.1") == [3, 14, 15]
     model.select("3.5")
-    assert model.faps_for() == sorted(f for f, r in fap_table().items() if r["fdp"] == "3.5")
-    assert model.faps_for("11.6") == [] or all(
-        fap_table()[f]["fdp"] == "11.6" for f in model.faps_for("11.6"))
+    assert model.faps_for() == [23, 25, 27, 29]
+    assert model.faps_for("11.6") == []
 
 
 def test_region_weights_colour_map_data(opened):

@@ -29,7 +29,6 @@ from __future__ import annotations
 import io
 import logging
 import os
-from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -364,9 +363,3 @@ def write_glb(
     written = write_atomic(path, data)
     logger.info("wrote %s (%.1f MB)", path, len(data) / 1e6)
     return written
-
-
-def target_names(gltf: pygltflib.GLTF2) -> list[str]:
-    """``mesh.extras.targetNames`` of the first mesh of a loaded GLB (for checks and tests)."""
-    extras: Mapping = gltf.meshes[0].extras or {}
-    return list(extras.get("targetNames", []))

@@ -26,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from autofdp.animate.fapfile import N_COLUMNS, N_FAPS, FapStream
+from autofdp.animate.fapstream import N_COLUMNS, N_FAPS, FapStream
 from autofdp.errors import AutofdpError
 from autofdp.resources import data_path
 

@@ -1,4 +1,4 @@
-"""Frame sequences on disk: one OBJ per frame (for other tools) and one PNG per rendered frame.
+"""Frame sequences on disk: one OBJ per frame (for other tools), and the frame file names.
 
 A sequence goes to a staging folder beside the destination and is moved in only when every file
 is complete, so an error leaves the destination as it was (see :func:`staged_dir`).
@@ -12,7 +12,6 @@ from collections.abc import Callable, Iterable
 from pathlib import Path
 
 import numpy as np
-from PIL import Image
 
 from autofdp.io.output import staged_dir
 
@@ -118,25 +117,4 @@ def write_obj_sequence(
             if progress is not None:
                 progress(k + 1)
     logger.info("wrote %d OBJ frames to %s", len(names), folder)
-    return [Path(folder) / name for name in names]
-
-
-def write_png_frames(
-    folder: str | os.PathLike[str],
-    images: Iterable[np.ndarray],
-    count: int,
-    *,
-    stem: str = "frame",
-    progress: Callable[[int], None] | None = None,
-) -> list[Path]:
-    """Write rendered images ``(h, w, 3) uint8`` as PNGs ``stem_00000.png`` ... into ``folder``."""
-    names = []
-    with staged_dir(folder) as stage:
-        for k, image in enumerate(images):
-            name = frame_name(stem, k, count, ".png")
-            Image.fromarray(np.asarray(image, np.uint8)).save(stage / name, compress_level=1)
-            names.append(name)
-            if progress is not None:
-                progress(k + 1)
-    logger.info("wrote %d PNG frames to %s", len(names), folder)
     return [Path(folder) / name for name in names]

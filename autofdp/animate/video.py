@@ -15,7 +15,7 @@ import signal
 import subprocess
 import threading
 import time
-from collections.abc import Callable, Iterable, Iterator, Mapping
+from collections.abc import Callable, Iterable, Mapping
 from pathlib import Path
 
 import numpy as np
@@ -141,36 +141,6 @@ def face_camera(
         # Frame the head, not the whole file: on a full body the face would be a few pixels.
         vertices = vertices[head_mask(vertices, FaceFrame.from_dict(frame), rig["fapu"]["ES0"])]
     return framing_camera(vertices, -forward, up, width, height, margin=margin)
-
-
-def render_frames(
-    renderer,
-    camera,
-    positions: Iterable[np.ndarray],
-    timing: dict[str, float] | None = None,
-) -> Iterator[np.ndarray]:
-    """Draw each frame's positions.
-
-    Parameters
-    ----------
-    renderer : autofdp.render.renderer.Renderer
-    camera : autofdp.render.renderer.Camera
-    positions : iterable of (n, 3) float32
-        File-order positions per frame.
-    timing : dict, optional
-        Accumulates seconds under ``"upload"`` and ``"draw"``.
-
-    Yields
-    ------
-    (h, w, 3) uint8
-        RGB images, row 0 at the top.
-    """
-    for frame in positions:
-        image = renderer.draw(frame, camera)
-        if timing is not None:
-            for key in ("upload", "draw"):
-                timing[key] = timing.get(key, 0.0) + renderer.timing.get(key, 0.0)
-        yield image
 
 
 def write_mp4(
