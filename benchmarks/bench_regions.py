@@ -8,22 +8,100 @@ of regions + tables + rotations on the ICT head and on a ~420k-vertex subdivided
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 import time
+from functools import cache
 from pathlib import Path
 
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "tests"))
 sys.path.insert(0, str(ROOT))
 
-from test_regions import CORPUS, ict_mesh, mediapipe_mesh  # noqa: E402
-
+from autofdp.fapu import face_frame, measure_fapu  # noqa: E402
 from autofdp.geometry.geodesic import GeodesicSolver  # noqa: E402
+from autofdp.io.mesh import load_mesh  # noqa: E402
+from autofdp.resources import read_table  # noqa: E402
 from autofdp.rig import facedeftable, rotations  # noqa: E402
 from autofdp.rig.assemble import animation_data  # noqa: E402
 from autofdp.rig.regions import RegionBuilder  # noqa: E402
+
+CORPUS = ROOT.parent / "shared" / "corpus" / "meshes"
+
+# ----------------------------------------------------------------------------------------------
+# The two corpus meshes with ground-truth FDPs (the makers' own landmark vertices), so that the
+# figures measure the regions stage and not the labelling.
+
+#: iBUG-68 landmark (0-based) -> FDP, for ICT's vertex_indices.json.
+ICT_IBUG_FDP = {8: "2.1", 36: "3.12", 39: "3.8", 42: "3.11", 45: "3.7", 48: "8.4", 54: "8.3",
+                51: "8.1", 57: "8.2", 50: "8.6", 52: "8.5", 58: "8.8", 56: "8.7",
+                62: "2.2", 66: "2.3", 60: "2.5", 64: "2.4", 61: "2.7", 63: "2.6", 67: "2.9",
+                65: "2.8", 30: "9.3", 33: "9.15", 31: "9.2", 35: "9.1", 13: "2.13", 3: "2.14",
+                10: "2.11", 6: "2.12", 17: "4.6", 19: "4.4", 21: "4.2", 22: "4.1", 24: "4.3",
+                26: "4.5"}
+#: ICT's face sub-mesh and its eyeballs (vertex id ranges, file order).
+ICT_FACE = slice(0, 9409)
+ICT_EYEBALLS = slice(21451, 24591)
+
+
+def _rig(vertices: np.ndarray, fdp_vertices: dict[str, int]) -> dict:
+    """A rig dict (fdp, frame, fapu) from FDP vertex ids."""
+    fdp = {k: {"vertex": int(v), "position": vertices[v].tolist(), "source": "manual"}
+           for k, v in fdp_vertices.items()}
+    positions = {k: vertices[v] for k, v in fdp_vertices.items()}
+    frame = face_frame(positions)
+    fapu, _ = measure_fapu(positions, frame)
+    return {"fdp": fdp, "frame": frame.as_dict(), "fapu": fapu}
+
+
+def _nearest(vertices: np.ndarray, candidates: np.ndarray, point: np.ndarray) -> int:
+    return int(candidates[np.argmin(np.linalg.norm(vertices[candidates] - point, axis=1))])
+
+
+@cache
+def mediapipe_mesh() -> tuple[np.ndarray, np.ndarray, dict]:
+    """MediaPipe's canonical face with iris: vertices, faces, ``{"rig": ..., "mesh": FaceMesh}``.
+
+    Vertex i is landmark i, so autofdp/data/fdp_landmarks.csv gives the FDPs (the vertex
+    nearest the mean of each FDP's landmarks).
+    """
+    mesh = load_mesh(CORPUS / "mediapipe_canonical" / "face_model_with_iris.obj", groups=["*"])
+    vertices, faces = mesh.vertices, mesh.faces
+    fdps = {}
+    for row in read_table("fdp_landmarks.csv"):
+        ids = [int(i) for i in row["landmarks"].split()]
+        if max(ids) < len(vertices):
+            centre = vertices[ids].mean(axis=0)
+            fdps[row["fdp"]] = int(np.argmin(np.linalg.norm(vertices - centre, axis=1)))
+    return vertices, faces, {"rig": _rig(vertices, fdps), "mesh": mesh}
+
+
+@cache
+def ict_mesh() -> tuple[np.ndarray, np.ndarray, dict]:
+    """ICT FaceKit head: vertices, faces, ``{"rig": ..., "mesh": FaceMesh}``.
+
+    FDPs from the makers' 68 iBUG landmark vertices; lid midpoints 3.1-3.4 from the mean of the
+    two iBUG lid points; pupils the most forward vertex of each eyeball.
+    """
+    mesh = load_mesh(CORPUS / "ict_facekit" / "generic_neutral_mesh.obj", groups=["*"])
+    vertices, faces = mesh.vertices, mesh.faces
+    lm = json.loads((CORPUS / "ict_facekit" / "vertex_indices.json").read_text())
+    lm = lm["idx_to_landmark_verts"]
+    fdps = {fdp: int(lm[i]) for i, fdp in ICT_IBUG_FDP.items()}
+    face_ids = np.arange(ICT_FACE.start, ICT_FACE.stop)
+    for fdp, (a, b) in {"3.2": (37, 38), "3.4": (40, 41), "3.1": (43, 44), "3.3": (46, 47)}.items():
+        fdps[fdp] = _nearest(vertices, face_ids, 0.5 * (vertices[lm[a]] + vertices[lm[b]]))
+    fdps["2.10"] = _nearest(vertices, face_ids, 0.5 * (vertices[lm[8]] + vertices[lm[57]]))
+    eye = np.arange(ICT_EYEBALLS.start, ICT_EYEBALLS.stop)
+    for fdp, side in (("3.5", 1.0), ("3.6", -1.0)):
+        ids = eye[side * vertices[eye, 0] > 0]
+        fdps[fdp] = int(ids[np.argmax(vertices[ids, 2])])
+    return vertices, faces, {"rig": _rig(vertices, fdps), "mesh": mesh}
+
+
+# ----------------------------------------------------------------------------------------------
+# Figures
 
 
 def _fmm_from_vertex(solver, faces: np.ndarray, vertex_face: np.ndarray, vid: int) -> np.ndarray:
@@ -143,9 +221,9 @@ def seam_comparison() -> dict[str, float]:
     return out
 
 
-def speed(repeats: int = 3) -> dict[str, float]:
-    """Seconds for regions + tables + rotations (``animation_data``) on ICT and on ICT
-    subdivided twice (vertex ids of the original kept, so the same rig applies)."""
+def speed(repeats: int = 3, *, fine: bool = True) -> dict[str, float]:
+    """Seconds for regions + tables + rotations (``animation_data``) on ICT and (``fine``) on ICT
+    subdivided twice (vertex ids of the original kept, so the same rig applies; ~20 s)."""
     import trimesh
 
     vertices, faces, info = ict_mesh()
@@ -156,6 +234,8 @@ def speed(repeats: int = 3) -> dict[str, float]:
         animation_data(vertices, faces, rig)
         best = min(best, time.perf_counter() - t0)
     out = {"ict_vertices": float(len(vertices)), "ict_animation_data_s": best}
+    if not fine:
+        return out
     fine_v, fine_f = trimesh.remesh.subdivide(vertices, faces)
     fine_v, fine_f = trimesh.remesh.subdivide(fine_v, fine_f)
     t0 = time.perf_counter()
@@ -181,8 +261,9 @@ def deform(vertices: np.ndarray, data: dict, rig: dict, faps: dict[int, float]) 
     for fap, value in faps.items():
         table = data["facedeftables"].get(str(fap))
         if table:
-            out[table["vertices"]] += value * rig["fapu"][table["unit"]] / 1024 * \
-                np.asarray(table["motion"])
+            unit = table["unit"]  # Table C-1's name ("MNS"); the rig's FAPU is "MNS0"
+            fapu = rig["fapu"]["AU" if unit == "AU" else unit + "0"]
+            out[table["vertices"]] += value * fapu / 1024 * np.asarray(table["motion"])
     for fap, value in faps.items():
         rot = data["rotations"].get(str(fap))
         if rot:
@@ -198,42 +279,45 @@ def deform(vertices: np.ndarray, data: dict, rig: dict, faps: dict[int, float]) 
 
 def pictures(folder: Path) -> list[Path]:
     """Region colour maps of the corpus meshes and the jaw opened both ways."""
+    import dataclasses
+
     from autofdp.render.region_picture import render_regions
 
     folder.mkdir(parents=True, exist_ok=True)
     written = []
     for name, loader in (("mediapipe", mediapipe_mesh), ("ict", ict_mesh)):
         vertices, faces, info = loader()
-        rig = info["rig"]
+        rig, mesh = info["rig"], info["mesh"]
         regions = RegionBuilder(vertices, faces, rig).build_all()
-        focus = np.mean([vertices[rig["fdp"][k]["vertex"]] for k in ("3.5", "3.6", "2.1")], 0)
         es0 = rig["fapu"]["ES0"]
-        written.append(render_regions(vertices, faces, regions, folder / f"regions_{name}.png",
-                                      frame=rig["frame"], focus=focus, extent=1.3 * es0))
+        written.append(render_regions(mesh, regions, rig["frame"], es0,
+                                      folder / f"regions_{name}.png"))
         for jaw in ("rotation", "translation"):
             data = animation_data(vertices, faces, rig, jaw=jaw)
-            opened = deform(vertices, data, rig, {3: 700})
-            written.append(render_regions(opened, faces, {}, folder / f"jaw_{jaw}_{name}.png",
-                                          frame=rig["frame"], focus=focus, extent=1.3 * es0))
+            opened = dataclasses.replace(mesh, vertices=deform(vertices, data, rig, {3: 700}))
+            written.append(render_regions(opened, {}, rig["frame"], es0,
+                                          folder / f"jaw_{jaw}_{name}.png"))
     return written
 
 
-def run() -> dict[str, float]:
-    """All measured figures (seconds, relative errors, jump ratios)."""
+def run(*, fine: bool = True) -> dict[str, float]:
+    """All measured figures (seconds, relative errors, jump ratios); ``fine=False`` skips the
+    subdivided copy of ICT (see :func:`speed`)."""
     if not CORPUS.is_dir():
         return {}
     out = {}
     out.update(geodesic_comparison())
     out.update(seam_comparison())
-    out.update(speed())
+    out.update(speed(fine=fine))
     return out
 
 
 if __name__ == "__main__":
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--pictures", type=Path, help="write region and jaw pictures here")
+    parser.add_argument("--quick", action="store_true", help="skip the subdivided ICT run")
     args = parser.parse_args()
-    for key, value in run().items():
+    for key, value in run(fine=not args.quick).items():
         print(f"{key:45s} {value:10.4g}")
     if args.pictures:
         for path in pictures(args.pictures):

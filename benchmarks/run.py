@@ -75,7 +75,7 @@ def animation_data_time(mesh, rig: dict) -> tuple[float, dict]:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--json", help="write the figures to this file")
-    parser.add_argument("--quick", action="store_true", help="skip the 300k-vertex regions run")
+    parser.add_argument("--quick", action="store_true", help="skip the subdivided ICT (~20 s)")
     args = parser.parse_args(argv)
     figures: dict[str, float | str] = {
         "machine": f"{platform.machine()}, {os.cpu_count()} cores, "
@@ -96,9 +96,8 @@ def main(argv: list[str] | None = None) -> int:
         figures.update({f"render_{k}": v for k, v in bench_render.run().items()})
     import bench_regions
 
-    if args.quick:
-        bench_regions.speed = lambda repeats=3: {}  # the 300k-vertex run takes ~20 s
-    figures.update({f"regions_{k}": v for k, v in bench_regions.run().items()})
+    # --quick: without the 420k-vertex subdivided ICT (~20 s)
+    figures.update({f"regions_{k}": v for k, v in bench_regions.run(fine=not args.quick).items()})
 
     width = max(len(k) for k in figures)
     for key, value in figures.items():
