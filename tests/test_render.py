@@ -10,8 +10,9 @@ from conftest import FIXTURE_FACE
 from PIL import Image
 
 from autofdp.io.mesh import load_mesh
+from autofdp.render.camera import Camera, framing_camera, look_at
 from autofdp.render.raycast import SurfaceCaster
-from autofdp.render.renderer import VIDEO_SETTINGS, Camera, Renderer, framing_camera, look_at
+from autofdp.render.renderer import VIDEO_SETTINGS, Renderer
 
 
 def _camera(size: int = 64) -> Camera:

@@ -128,10 +128,10 @@ def face_camera(
 
     Returns
     -------
-    autofdp.render.renderer.Camera
+    autofdp.render.camera.Camera
     """
     from autofdp.fapu import FaceFrame, head_mask
-    from autofdp.render.renderer import framing_camera
+    from autofdp.render.camera import framing_camera
 
     vertices = np.asarray(vertices, float)
     frame = rig.get("frame") or {}
@@ -154,7 +154,7 @@ def render_frames(
     Parameters
     ----------
     renderer : autofdp.render.renderer.Renderer
-    camera : autofdp.render.renderer.Camera
+    camera : autofdp.render.camera.Camera
     positions : iterable of (n, 3) float32
         File-order positions per frame.
     timing : dict, optional

@@ -13,8 +13,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from autofdp.render.camera import Camera
 from autofdp.render.raycast import SurfaceCaster
-from autofdp.render.renderer import Camera
 
 #: Below this |cos| between ray and surface normal a hit is too grazing to trust (75 degrees).
 MIN_COS_INCIDENCE = 0.26

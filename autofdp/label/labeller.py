@@ -42,8 +42,9 @@ from autofdp.label.refine import (
     surfaces_behind_lips,
 )
 from autofdp.label.scene import LabelScene, render_view
+from autofdp.render.camera import Camera, framing_camera, look_at
 from autofdp.render.raycast import SurfaceCaster
-from autofdp.render.renderer import Camera, Renderer, framing_camera, look_at
+from autofdp.render.renderer import Renderer
 from autofdp.resources import fdp_points, read_table
 
 logger = logging.getLogger(__name__)

@@ -31,7 +31,7 @@ from autofdp.label.fdp_map import (
     refine_subnasale,
 )
 from autofdp.label.scene import LabelScene
-from autofdp.render.renderer import Camera
+from autofdp.render.camera import Camera
 
 logger = logging.getLogger(__name__)
 

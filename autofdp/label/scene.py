@@ -17,8 +17,9 @@ import trimesh
 
 from autofdp.errors import MeshError
 from autofdp.io.mesh import FaceMesh, SurfaceCheck
+from autofdp.render.camera import Camera, framing_camera
 from autofdp.render.raycast import SurfaceCaster
-from autofdp.render.renderer import Camera, Renderer, framing_camera
+from autofdp.render.renderer import Renderer
 
 logger = logging.getLogger(__name__)
 

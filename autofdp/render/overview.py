@@ -15,8 +15,9 @@ import numpy as np
 from autofdp.fapu import FaceFrame, head_mask
 from autofdp.io.mesh import FaceMesh
 from autofdp.io.output import write_atomic
+from autofdp.render.camera import Camera, framing_camera
 from autofdp.render.raycast import SurfaceCaster
-from autofdp.render.renderer import Camera, Renderer, framing_camera
+from autofdp.render.renderer import Renderer
 
 GREEN, AMBER, RED = (40, 170, 60), (235, 150, 20), (220, 40, 40)
 

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from autofdp.render.renderer import Camera
+from autofdp.render.camera import Camera
 
 
 @dataclass(frozen=True)

@@ -20,7 +20,8 @@ import numpy as np
 from autofdp.fapu import FaceFrame, head_mask
 from autofdp.io.mesh import FaceMesh
 from autofdp.io.output import write_atomic
-from autofdp.render.renderer import Renderer, framing_camera
+from autofdp.render.camera import framing_camera
+from autofdp.render.renderer import Renderer
 
 logger = logging.getLogger(__name__)
 
