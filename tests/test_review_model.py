@@ -17,11 +17,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from autofdp.animate.deform import N_COLUMNS, Deformer
 from autofdp.fapu import face_frame, measure_fapu
 from autofdp.io.mesh import FaceMesh, load_mesh
 from autofdp.io.rigfile import dumps_rig, read_rig
 from autofdp.resources import fap_table, fdp_points, read_table
-from autofdp.review.model import LOW_CONFIDENCE, ReviewModel, fapu_value, fdp_sort_key
+from autofdp.review.model import LOW_CONFIDENCE, ReviewModel, fdp_sort_key
 from autofdp.rig.facedeftable import faps_of
 from autofdp.workflow import keep_manual_fdps
 
@@ -307,21 +308,41 @@ def test_region_weights_colour_map_data(opened):
 # FAP preview
 
 
-def test_preview_of_a_translation_follows_the_facedeftable(opened):
+def test_preview_plays_what_animate_plays(opened):
+    """Every FAP the rig drives, at both signs: the preview is the animation's Deformer (the
+    same float32 product, blended overlapping regions, rotations), so equal to float32 rounding.
+    """
     model, _ = opened
-    table = model.rig["facedeftables"]["4"]  # lower_t_midlip, FDP 2.2
+    deformer = Deformer(model.vertices, model.rig)
+    faps = deformer.translational + deformer.rotational
+    assert 4 in faps and len(faps) > 10
+    differs_from_raw_table = False
+    # the Deformer works in float32: a few roundings of the largest coordinate
+    tolerance = 4 * np.finfo(np.float32).eps * np.abs(model.vertices).max()
+    for fap in faps:
+        value = 20000.0 if fap in deformer.rotational else 300.0
+        for signed in (value, -value):
+            values = np.zeros(N_COLUMNS)
+            values[fap] = signed
+            expected = deformer.deform_frame(values)
+            moved = model.preview(fap, signed)
+            assert moved.shape == model.vertices.shape and moved.dtype == np.float64
+            np.testing.assert_allclose(moved, expected, rtol=0, atol=tolerance)
+        table = model.rig["facedeftables"].get(str(fap))
+        if table is not None:  # the raw FaceDefTable, without the play-time blending
+            raw = np.zeros_like(model.vertices)
+            raw[table["vertices"]] = np.asarray(table["motion"])
+            played = (moved - model.vertices) / -value
+            differs_from_raw_table |= not np.allclose(played / _fapu(model, table), raw,
+                                                      atol=1e-4)
+    # the fixture's joined lips overlap: some FAP plays other than its raw table
+    assert differs_from_raw_table
     assert model.preview(4, 0.0) == pytest.approx(model.vertices)
-    moved = model.preview(4, 200.0)
-    expected = model.vertices.copy()
-    scale = fapu_value(model.rig["fapu"], table["unit"]) / 1024
-    expected[table["vertices"]] += 200.0 * scale * np.asarray(table["motion"])
-    np.testing.assert_allclose(moved, expected, rtol=0, atol=1e-12)
-    np.testing.assert_allclose(model.preview(4, -200.0) - model.vertices,
-                               -(moved - model.vertices), atol=1e-12)
-    # the FDP itself moves by exactly value * FAPU / 1024 (weight 1, unit direction)
-    fdp_vertex = table["vertices"][0]
-    step = np.linalg.norm(moved[fdp_vertex] - model.vertices[fdp_vertex])
-    assert step == pytest.approx(200.0 * scale)
+    assert model.previewable(4) and not model.previewable(1)
+
+
+def _fapu(model: ReviewModel, table: dict) -> float:
+    return model.rig["fapu"][str(table["unit"]).removesuffix("0") + "0"] / 1024
 
 
 def test_preview_follows_an_edit_and_its_undo(opened):
@@ -346,16 +367,10 @@ def test_preview_of_a_rotation_keeps_distances_to_the_centre(opened):
     ids = np.asarray(entry["vertices"])
     centre = np.asarray(entry["center"])
     np.testing.assert_allclose(np.linalg.norm(moved[ids] - centre, axis=1),
-                               np.linalg.norm(model.vertices[ids] - centre, axis=1), atol=1e-9)
+                               np.linalg.norm(model.vertices[ids] - centre, axis=1),
+                               atol=1e-5)  # the animation's float32 rotation of ~7-unit points
     assert np.abs(moved - model.vertices).max() > 0
     assert model.previewable(int(fap)) and not model.previewable(1)
-
-
-def test_fapu_value_accepts_both_unit_spellings():
-    fapu = {"MNS0": 2.0, "AU": 1e-5}
-    assert fapu_value(fapu, "MNS") == fapu_value(fapu, "MNS0") == 2.0
-    with pytest.raises(Exception, match="unknown FAPU"):
-        fapu_value(fapu, "XX")
 
 
 # ----------------------------------------------------------------------------------------------

@@ -28,7 +28,7 @@ from typing import Any, Literal
 
 import numpy as np
 
-from autofdp.errors import RigError
+from autofdp.animate.deform import N_COLUMNS, Deformer
 from autofdp.io.rigfile import write_rig
 from autofdp.resources import fap_table
 
@@ -48,20 +48,6 @@ def fdp_sort_key(fdp_id: str) -> tuple[int, int]:
     """Numeric order of feature point ids: ``"2.10"`` after ``"2.9"``."""
     group, _, index = fdp_id.partition(".")
     return int(group), int(index or 0)
-
-
-def fapu_value(fapu: Mapping[str, float], unit: str) -> float:
-    """A table's unit (``"MNS"`` as Table C-1, or the rig key ``"MNS0"``) -> mesh units.
-
-    Raises
-    ------
-    RigError
-        For a unit the rig's FAPU does not know.
-    """
-    for key in (unit, f"{unit}0"):
-        if key in fapu:
-            return float(fapu[key])
-    raise RigError(f"unknown FAPU {unit!r} in a FaceDefTable; expected one of {', '.join(fapu)}")
 
 
 @dataclass(frozen=True)
@@ -163,7 +149,7 @@ class ReviewModel:
         self._saved_state = 0
         self._original = self._snapshot()
         self._used = np.flatnonzero(np.bincount(self.faces.ravel(), minlength=len(self.vertices)))
-        self._preview_cache: dict[int, tuple[object, np.ndarray, np.ndarray, float]] = {}
+        self._preview_deformer: tuple[tuple, Deformer] | None = None
 
     # -- queries ------------------------------------------------------------------------------
 
@@ -411,11 +397,6 @@ class ReviewModel:
     # -- undo / redo --------------------------------------------------------------------------
 
     @property
-    def can_undo(self) -> bool:
-        """Whether there is an edit to undo."""
-        return bool(self._undo)
-
-    @property
     def can_redo(self) -> bool:
         """Whether there is an undone edit to redo."""
         return bool(self._redo)
@@ -485,12 +466,12 @@ class ReviewModel:
     # -- FAP preview --------------------------------------------------------------------------
 
     def preview(self, fap: int, value: float) -> np.ndarray:
-        """Vertices deformed by one FAP, for the preview slider.
+        """Vertices deformed by one FAP, for the preview keys: what ``autofdp animate`` plays.
 
-        Translational FAPs use the rig's FaceDefTable (``neutral + value * FAPU / 1024 *
-        motion``); FAPs the rig holds as rotations (jaw, eyeballs, head) turn their vertices by
-        ``value * radians_per_unit * weight`` about the stored axis. A FAP with neither gives the
-        neutral mesh.
+        The positions come from :class:`autofdp.animate.deform.Deformer` on the current rig,
+        the deformation the animation path uses (FaceDefTables blended where regions overlap,
+        then the jaw, eyeball and head rotations). It is made again after an edit, undo or
+        redo changes the tables or rotations. A FAP with neither gives the neutral mesh.
 
         Parameters
         ----------
@@ -502,21 +483,17 @@ class ReviewModel:
         Returns
         -------
         (n, 3) float64
-            File-order positions, mesh units (a new array).
+            File-order positions, mesh units (a new array): the neutral plus the animation's
+            float32 displacement.
         """
-        out = self.vertices.copy()
-        if value == 0:
-            return out
-        table = self.rig.get("facedeftables", {}).get(str(fap))
-        if table is not None:
-            ids, motion, scale = self._table_arrays(fap, table)
-            out[ids] += (value * scale) * motion
-            return out
-        rotation = self.rig.get("rotations", {}).get(str(fap))
-        if isinstance(rotation, dict) and "axis" in rotation:
-            return self._rotate(out, rotation, value)
-        logger.debug("FAP %d has no FaceDefTable or rotation in the rig", fap)
-        return out
+        if value == 0 or not self.previewable(fap):
+            return self.vertices.copy()
+        values = np.zeros(N_COLUMNS)
+        values[fap] = value
+        deformer = self._deformer()
+        # The animation's displacement on the exact neutral: vertices the FAP leaves alone stay
+        # where they are, not at their float32 rounding.
+        return self.vertices + (deformer.deform_frame(values) - deformer.neutral)
 
     def previewable(self, fap: int) -> bool:
         """Whether the rig has a FaceDefTable or rotation for ``fap``."""
@@ -574,26 +551,14 @@ class ReviewModel:
             if key in fresh and (key in self.rig or fresh[key]):
                 self.rig[key] = fresh[key]
 
-    def _table_arrays(self, fap: int, table: Mapping) -> tuple[np.ndarray, np.ndarray, float]:
-        """A FaceDefTable as arrays, cached while the rig holds the same table object."""
-        cached = self._preview_cache.get(fap)
-        if cached is not None and cached[0] is table:
-            return cached[1], cached[2], cached[3]
-        ids = np.asarray(table["vertices"], dtype=np.int64)
-        motion = np.asarray(table["motion"], dtype=np.float64).reshape(-1, 3)
-        scale = fapu_value(self.rig["fapu"], str(table["unit"])) / 1024.0
-        self._preview_cache[fap] = (table, ids, motion, scale)
-        return ids, motion, scale
+    def _deformer(self) -> Deformer:
+        """The animation's deformer for the rig as it is now (kept while its sections are).
 
-    def _rotate(self, points: np.ndarray, rotation: Mapping, value: float) -> np.ndarray:
-        """Rodrigues rotation of a rotation entry's vertices, each by its weighted angle."""
-        ids = np.asarray(rotation["vertices"], dtype=np.int64)
-        weights = np.asarray(rotation.get("weights", np.ones(len(ids))), dtype=np.float64)
-        axis = np.asarray(rotation["axis"], dtype=np.float64)
-        k = axis / np.linalg.norm(axis)
-        centre = np.asarray(rotation["center"], dtype=np.float64)
-        angle = (value * float(rotation.get("radians_per_unit", 1e-5)) * weights)[:, None]
-        v = points[ids] - centre
-        cos, sin = np.cos(angle), np.sin(angle)
-        points[ids] = centre + v * cos + np.cross(k, v) * sin + k * (v @ k)[:, None] * (1 - cos)
-        return points
+        Edits, undo and redo replace the rig's sections with new objects and never change one
+        in place, so the sections themselves (held here, not their ids) say whether it is stale.
+        """
+        sections = tuple(self.rig.get(key) for key in ("fapu", "facedeftables", "rotations"))
+        cached = self._preview_deformer
+        if cached is None or any(a is not b for a, b in zip(cached[0], sections, strict=True)):
+            cached = self._preview_deformer = (sections, Deformer(self.vertices, self.rig))
+        return cached[1]
