@@ -1,4 +1,4 @@
-"""Tests for autofdp.review.window: the controller without a display, the real window under Xvfb.
+"""Tests for autofdp.review's controller, scene and window: without a display, and under Xvfb.
 
 The window tests start their own Xvfb (``-displayfd`` picks a free display) and run the window in
 a subprocess with a hard timeout, so a crash or a hang of the GL stack cannot take pytest down.
@@ -27,17 +27,10 @@ import pytest
 from PIL import Image
 
 from autofdp.io.rigfile import read_rig
+from autofdp.review.controller import BINDINGS, SHIFT, ReviewController, help_text
 from autofdp.review.model import ReviewModel
-from autofdp.review.window import (
-    BINDINGS,
-    SHIFT,
-    ReviewController,
-    ReviewWindow,
-    heat_colours,
-    help_text,
-    pixel_ray,
-    project_points,
-)
+from autofdp.review.scene import heat_colours, pixel_ray, project_points
+from autofdp.review.window import ReviewWindow
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from test_review_model import MISSING, write_fixture_rig  # noqa: E402
@@ -72,7 +65,7 @@ def test_every_binding_names_an_action_and_help_lists_them(controller):
 
 
 def test_key_lookup_respects_modifiers():
-    from autofdp.review.window import CTRL
+    from autofdp.review.controller import CTRL
 
     assert ReviewWindow.binding_for(ord("Z"), CTRL).action == "undo"
     assert ReviewWindow.binding_for(ord("Z"), CTRL | SHIFT).action == "redo"
@@ -147,13 +140,13 @@ def test_pixel_ray_inverts_projection():
 
 def test_no_display_is_a_clear_error(monkeypatch):
     from autofdp.errors import AutofdpError
-    from autofdp.review.window import _check_display
+    from autofdp.review.x11 import check_display
 
     monkeypatch.delenv("DISPLAY", raising=False)
     monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
     if sys.platform.startswith("linux"):
         with pytest.raises(AutofdpError, match="no display"):
-            _check_display()
+            check_display()
 
 
 def test_heat_colours_run_blue_to_red():
@@ -232,7 +225,8 @@ SESSION = textwrap.dedent('''
     import json, subprocess, sys
     from pathlib import Path
     import numpy as np
-    from autofdp.review.window import SHIFT, open_review
+    from autofdp.review.controller import SHIFT
+    from autofdp.review.window import open_review
 
     mesh, rig, out, mode = Path(sys.argv[1]), Path(sys.argv[2]), Path(sys.argv[3]), sys.argv[4]
     extra = sys.argv[5] if len(sys.argv) > 5 else ""
