@@ -342,3 +342,63 @@ def test_window_real_keys_and_shift_click_with_xdotool(xvfb, tmp_path):
     assert result["selected"] == "2.2"  # reached by real n key presses
     assert result["moved_to"] == result["target"]  # a real shift+click at the vertex's pixel
     assert read_rig(rig_path)["fdp"]["2.2"]["source"] == "manual"
+
+
+FRAMING = textwrap.dedent('''
+    import json, sys
+    from pathlib import Path
+    import numpy as np
+    from autofdp.io.mesh import load_mesh
+    from autofdp.io.rigfile import read_rig
+    from autofdp.review.model import ReviewModel
+    from autofdp.review.window import ReviewWindow
+
+    mesh = load_mesh(Path(sys.argv[1]))
+    model = ReviewModel(mesh.vertices, mesh.faces, read_rig(Path(sys.argv[2])))
+    w = ReviewWindow(mesh, model, width=800, height=700, say=lambda message: None)
+    for _ in range(3):
+        w.step()
+    points = np.array([model.position(f) for f in model.rig["fdp"]])
+    opened = w.project(points)
+    w.press("reset_view")
+    w.step()
+    reset = w.project(points)
+    w.vis.destroy_window()
+    Path(sys.argv[3]).write_text(json.dumps({"opened": opened.tolist(), "reset": reset.tolist()}))
+''')
+
+
+@pytest.mark.gui
+def test_window_opens_framed_on_the_face_of_a_body(xvfb, tmp_path):
+    """The fixture face on a "body" ten faces tall (a box below it, as MakeHuman's body is):
+    the window opens, and v resets, on the head, as the overview and videos frame it. Framing
+    the whole mesh left the face under a tenth of the window."""
+    face, rig_path = write_fixture_rig(tmp_path)
+    v = np.asarray(face.vertices)
+    lo, hi = v.min(axis=0), v.max(axis=0)
+    size = hi - lo
+    box = np.array([[x, y, z] for x in (lo[0] - size[0], hi[0] + size[0])
+                    for y in (lo[1] - 10 * size[1], lo[1] - 0.1 * size[1])
+                    for z in (lo[2], hi[2])])
+    quads = [(0, 1, 3, 2), (4, 6, 7, 5), (0, 4, 5, 1), (2, 3, 7, 6), (0, 2, 6, 4), (1, 5, 7, 3)]
+    lines = [f"v {x:.6f} {y:.6f} {z:.6f}" for x, y, z in np.vstack([v, box])]
+    lines += [f"f {a + 1} {b + 1} {c + 1}" for a, b, c in np.asarray(face.faces)]
+    n = len(v) + 1
+    lines += [f"f {n + a} {n + b} {n + c}\nf {n + a} {n + c} {n + d}" for a, b, c, d in quads]
+    body = tmp_path / "body.obj"
+    body.write_text("\n".join(lines) + "\n", encoding="utf-8")
+    script = tmp_path / "framing.py"
+    script.write_text(FRAMING, encoding="utf-8")
+    out = tmp_path / "framing.json"
+    env = dict(os.environ, DISPLAY=xvfb, PYTHONPATH=str(ROOT))
+    run = subprocess.run([sys.executable, str(script), str(body), str(rig_path), str(out)],
+                         env=env, capture_output=True, text=True, timeout=WINDOW_TIMEOUT,
+                         cwd=tmp_path)
+    assert run.returncode == 0, f"window process failed ({run.returncode}):\n{run.stderr[-3000:]}"
+    result = json.loads(out.read_text())
+    for key in ("opened", "reset"):
+        xy = np.asarray(result[key])
+        # the FDPs (brow to chin, ear to ear) fill a good part of the 700 px height, centred
+        assert np.ptp(xy[:, 1]) > 0.4 * 700, (key, np.ptp(xy, axis=0))
+        assert xy.min() > 0 and xy[:, 0].max() < 800 and xy[:, 1].max() < 700
+        assert abs(np.median(xy[:, 0]) - 400) < 80 and abs(np.median(xy[:, 1]) - 350) < 120

@@ -83,7 +83,7 @@ BINDINGS: tuple[Binding, ...] = (
     Binding((ord("S"),), SHIFT, "save_as", "S", "save as (asks for a path in the terminal)"),
     Binding((ord("W"),), 0, "toggle_region", "w", "region colour map on / off (shows texture)"),
     Binding((ord("L"),), 0, "toggle_labels", "l", "FDP numbers on / off"),
-    Binding((ord("V"),), 0, "reset_view", "v", "reset the view"),
+    Binding((ord("V"),), 0, "reset_view", "v", "reset the view (framed on the face)"),
     Binding((ord("P"),), 0, "list", "p", "print the FDP list with status"),
     Binding((ord("H"),), 0, "help", "h", "print this help"),
     Binding((ord("Q"), KEY_ESCAPE), 0, "quit", "q / Esc", "quit (asks first if unsaved)"),
@@ -396,7 +396,7 @@ class ReviewController:
         return self.request_close()
 
     def _act_reset_view(self) -> bool:
-        return True  # the window resets the camera
+        return True  # the window goes back to the opening view, framed on the face
 
 
 def terminal_ask(prompt: str) -> str:

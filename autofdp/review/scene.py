@@ -8,6 +8,8 @@ y down (OpenGL's camera turned half a turn about its x axis).
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+
 import numpy as np
 
 #: Marker radius in ES0: normal, low confidence (and the pick distance for a marker click).
@@ -99,3 +101,35 @@ class SurfacePicker:
         if not np.isfinite(t):
             return None
         return int(hit["primitive_ids"].numpy()[0]), origin + t * direction
+
+
+def face_view(vertices: np.ndarray, rig: Mapping, intrinsic: np.ndarray, width: int,
+              height: int) -> tuple[np.ndarray, np.ndarray]:
+    """The opening view: the head framed from the front, as the overview and videos frame it.
+
+    Parameters
+    ----------
+    vertices : (n, 3) float
+        Neutral file-order vertices, mesh units.
+    rig : mapping
+        The rig (its ``frame`` and ``fapu.ES0`` pick the head: :func:`autofdp.fapu.head_mask`).
+    intrinsic : (3, 3) float
+        The window's current open3d intrinsic; its principal point is kept (open3d refuses
+        any other), its focal length replaced.
+    width, height : int
+        Window size, pixels.
+
+    Returns
+    -------
+    intrinsic : (3, 3) float64
+    extrinsic : (4, 4) float64
+        open3d world-to-camera.
+    """
+    from autofdp.animate.video import face_camera
+
+    camera = face_camera(vertices, rig, width, height)
+    out = np.array(intrinsic, dtype=np.float64)
+    out[0, 0] = out[1, 1] = camera.focal
+    # OpenGL camera-to-world (looks along -Z, y up) -> open3d world-to-camera (+Z, y down)
+    extrinsic = np.diag([1.0, -1.0, -1.0, 1.0]) @ np.linalg.inv(camera.pose)
+    return out, extrinsic

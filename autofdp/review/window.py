@@ -73,6 +73,7 @@ from autofdp.review.scene import (
     SELECTED_MARKER_RADIUS,
     SurfacePicker,
     confidence_colour,
+    face_view,
     heat_colours,
     pixel_ray,
     project_points,
@@ -122,7 +123,24 @@ class ReviewWindow:
         self._build_geometry()
         self._register()
         self.refresh()
+        self.frame_face()
+
+    def frame_face(self) -> None:
+        """Look at the head from the front, framed as the overview picture and videos frame it.
+
+        open3d's own reset frames the whole mesh, which leaves a full body's face a few dozen
+        pixels tall; its reset still runs first, for the clipping planes of the whole scene.
+        """
         self.vis.reset_view_point(True)
+        control = self.vis.get_view_control()
+        params = control.convert_to_pinhole_camera_parameters()
+        intrinsic, extrinsic = face_view(
+            self.model.vertices, self.model.rig, np.asarray(params.intrinsic.intrinsic_matrix),
+            params.intrinsic.width, params.intrinsic.height)
+        params.intrinsic.intrinsic_matrix = intrinsic
+        params.extrinsic = extrinsic
+        if not control.convert_from_pinhole_camera_parameters(params):
+            logger.warning("open3d refused the face view; showing the whole mesh")
 
     # -- geometry -----------------------------------------------------------------------------
 
@@ -313,7 +331,7 @@ class ReviewWindow:
         """Run a key action (what the key callbacks call); redraw; return whether it changed."""
         changed = self.controller.do(action)
         if action == "reset_view":
-            self.vis.reset_view_point(True)
+            self.frame_face()
         if action == "quit" and changed:
             self.vis.close()
             return True
