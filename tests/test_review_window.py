@@ -29,7 +29,7 @@ from PIL import Image
 from autofdp.io.rigfile import read_rig
 from autofdp.review.controller import BINDINGS, SHIFT, ReviewController, help_text
 from autofdp.review.model import ReviewModel
-from autofdp.review.scene import heat_colours, pixel_ray, project_points
+from autofdp.review.view import heat_colours, pixel_ray, project_points
 from autofdp.review.window import ReviewWindow
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))

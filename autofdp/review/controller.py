@@ -17,7 +17,7 @@ import numpy as np
 from autofdp.errors import AutofdpError
 from autofdp.resources import fap_table
 from autofdp.review.model import ReviewModel
-from autofdp.review.scene import LOW_MARKER_RADIUS
+from autofdp.review.view import LOW_MARKER_RADIUS
 
 # GLFW constants (open3d does not export them)
 SHIFT, CTRL = 0x1, 0x2

@@ -63,7 +63,7 @@ from autofdp.review.controller import (
     terminal_say,
 )
 from autofdp.review.model import ReviewModel
-from autofdp.review.scene import (
+from autofdp.review.view import (
     BASE_COLOUR,
     LABEL_COLOUR,
     LABEL_HEIGHT,
