@@ -128,10 +128,10 @@ def face_camera(
 
     Returns
     -------
-    autofdp.render.renderer.Camera
+    autofdp.render.camera.Camera
     """
     from autofdp.fapu import FaceFrame, head_mask
-    from autofdp.render.renderer import framing_camera
+    from autofdp.render.camera import framing_camera
 
     vertices = np.asarray(vertices, float)
     frame = rig.get("frame") or {}

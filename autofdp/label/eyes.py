@@ -14,7 +14,7 @@ import numpy as np
 
 from autofdp.detect.landmarks import FaceLandmarks
 from autofdp.label.scene import LabelScene
-from autofdp.render.renderer import Camera
+from autofdp.render.camera import Camera
 
 logger = logging.getLogger(__name__)
 

@@ -53,7 +53,7 @@ from autofdp.label.views import (
     onto_frontal_rays,
     silhouette_points,
 )
-from autofdp.render.renderer import Camera
+from autofdp.render.camera import Camera
 from autofdp.resources import fdp_points
 
 logger = logging.getLogger(__name__)

@@ -17,8 +17,9 @@ from autofdp.errors import MeshError
 from autofdp.io.mesh import FaceMesh, axis_orientations
 from autofdp.label.frontal import LEFT_EYE, RIGHT_EYE, landmark_frame, symmetry_landmarks
 from autofdp.label.scene import render_view
+from autofdp.render.camera import Camera, framing_camera, look_at
 from autofdp.render.raycast import SurfaceCaster
-from autofdp.render.renderer import Camera, Renderer, framing_camera, look_at
+from autofdp.render.renderer import Renderer
 
 logger = logging.getLogger(__name__)
 

@@ -17,7 +17,7 @@ from autofdp.errors import MeshError
 from autofdp.label.backproject import ViewHits, backproject, closest_to_ray
 from autofdp.label.orient import rotation_about
 from autofdp.label.scene import LabelScene
-from autofdp.render.renderer import Camera
+from autofdp.render.camera import Camera
 
 #: Views around the frontal one, (yaw, pitch) in degrees about the face's y and x axes.
 DEFAULT_VIEWS = ((0, 0), (-20, 0), (20, 0), (-35, 0), (35, 0), (0, -15), (0, 15))
