@@ -25,13 +25,28 @@ from autofdp.label.scene import LabelScene
 logger = logging.getLogger(__name__)
 
 
+def holes_only(loops: list[np.ndarray], components: np.ndarray) -> list[np.ndarray]:
+    """The loops that can be openings: not the only border of their part.
+
+    A part with one border loop has no hole: the loop is its outline (a strip of eyelashes,
+    a patch), and a lid or lip point snapped to it would sit on the strip's far edge (MakeHuman's
+    lower-lash helper gave its lower edge for the top lid). A hole is a loop of a part that has
+    another border too (a skin's eye and mouth openings, an eye film's inner rim).
+    """
+    if not loops:
+        return loops
+    part = np.array([components[loop[0]] for loop in loops])
+    count = np.bincount(part)
+    return [loop for loop, p in zip(loops, part, strict=True) if count[p] > 1]
+
+
 def refine_on_geometry(
     scene: LabelScene, estimates: dict[str, FdpEstimate], frame: FaceFrame, es0: float
 ) -> None:
     """Sharpen corners, lid and lip midpoints, nose tip and chin on the geometry (in place)."""
     face_v = frame.to_face(scene.vertices)
     face_fdp = {i: frame.to_face(e.point[None])[0] for i, e in estimates.items()}
-    loops = boundary_loops(scene.faces)
+    loops = holes_only(boundary_loops(scene.faces), scene.components)
     openings = find_openings(face_v, loops, face_fdp, es0, _skin_distance(scene, estimates, loops))
     rules = {r.fdp: r.refine for r in landmark_rules()}
 
