@@ -175,6 +175,10 @@ def _moved(data: dict, fap: int, n: int) -> np.ndarray:
     if table is not None:
         motion = np.asarray(table["motion"], float)
         moved[np.asarray(table["vertices"], np.int64)[np.abs(motion).max(axis=1) > 0]] = True
+    turn = data.get("rotations", {}).get(str(fap))  # the lids and the jaw turn
+    if turn is not None:
+        weights = np.asarray(turn["weights"], float)
+        moved[np.asarray(turn["vertices"], np.int64)[weights > 0]] = True
     return moved
 
 
@@ -226,7 +230,7 @@ def test_upper_lid_faps_never_move_the_lower_lid_and_the_reverse(name, side):
     least = 2 if len(mesh.vertices) < 1000 else 10
     assert len(upper) >= least and len(lower) >= least, (how, len(upper), len(lower))
     up_fap, low_fap = UPPER_LID_FAPS[side], LOWER_LID_FAPS[side]
-    assert {str(up_fap), str(low_fap)} <= set(data["facedeftables"])
+    assert {str(up_fap), str(low_fap)} <= set(data["facedeftables"]) | set(data["rotations"])
     hit = np.flatnonzero(_moved(data, up_fap, n)[lower])
     assert len(hit) == 0, f"FAP {up_fap} moves {side} lower-lid vertices {lower[hit][:10]} ({how})"
     hit = np.flatnonzero(_moved(data, low_fap, n)[upper])

@@ -181,6 +181,10 @@ def build_tables(regions: Mapping, rig: Mapping, *, exclude: Collection[int] = (
 
 #: Exponent of the inverse-distance (Shepard) share between the FDPs of one group.
 SHEPARD_POWER = 2.0
+#: The share's distance is softened by this fraction of each region's radius, so a point of the
+#: group that lies close to another (the inner and outer lip midpoints, often one or two edges
+#: apart) is not held still in the other's region: it moves with its neighbours.
+SHEPARD_SOFTENING = 0.1
 
 
 def blend_group(regions: Sequence) -> list[np.ndarray]:
@@ -191,19 +195,20 @@ def blend_group(regions: Sequence) -> list[np.ndarray]:
     each FDP's vertex to 0 in the others' regions stops that but leaves dimples, a vertex
     still while its neighbours move. Here each region's weight is shared out instead:
 
-    ``W_k(x) = E(x) * s_k(x) / sum_m s_m(x)``, ``s_m = phi_m / d_m ** SHEPARD_POWER``,
+    ``W_k(x) = E(x) * s_k(x) / sum_m s_m(x) / c_k``, ``s_m = phi_m / (d_m^2 + e_m^2)``,
     ``E = 1 - prod_m (1 - phi_m)``,
 
-    with ``phi_m`` a region's own weight (its fall-off, barriers and side fade) and ``d_m`` the
-    geodesic distance to its FDP. So ``W_k`` is exactly 1 at FDP k and 0 at every other FDP of
-    the group (each FAP still moves its own point by its value), the group's weights sum to
-    ``E <= 1`` everywhere (equal values never add up), and every weight is a smooth function of
-    the distances: no vertex is singled out.
+    with ``phi_m`` a region's own weight (its fall-off, barriers and side fade), ``d_m`` the
+    geodesic distance to its FDP, ``e_m`` :data:`SHEPARD_SOFTENING` of its radius, and ``c_k``
+    the value of the rest at FDP k. So ``W_k`` is exactly 1 at FDP k (each FAP moves its own
+    point by its value), small at the group's other FDPs and smooth everywhere, and equal
+    values add up only where two of the group's points are closer than a few ``e``.
 
     Parameters
     ----------
     regions : sequence of Region
-        The group's regions (``vertices``, ``distances``, ``weights``, FDP ``vertex`` first).
+        The group's regions (``vertices``, ``distances``, ``weights``, ``radius``, FDP
+        ``vertex`` first).
 
     Returns
     -------
@@ -220,16 +225,23 @@ def blend_group(regions: Sequence) -> list[np.ndarray]:
         at = np.searchsorted(ids, region.vertices)
         phi[k, at] = region.weights
         dist[k, at] = region.distances
-    at_fdp = dist <= 0.0  # an FDP's own vertex (and its welded copies)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        share = phi / np.where(at_fdp, 1.0, dist) ** SHEPARD_POWER
-    owned = at_fdp.any(axis=0)
-    share[:, owned] = at_fdp[:, owned].astype(float)
+    soft = np.array([SHEPARD_SOFTENING * float(r.radius) for r in regions])[:, None]
+    with np.errstate(invalid="ignore"):
+        share = phi / (dist ** SHEPARD_POWER + soft ** SHEPARD_POWER)
+    share[~np.isfinite(share)] = 0.0
     total = share.sum(axis=0)
     share = np.divide(share, total, out=np.zeros_like(share), where=total > 0)
     envelope = 1.0 - np.prod(1.0 - np.clip(phi, 0.0, 1.0), axis=0)
     blended = share * envelope
-    return [blended[k, np.searchsorted(ids, r.vertices)] for k, r in enumerate(regions)]
+    out = []
+    for k, region in enumerate(regions):
+        w = blended[k, np.searchsorted(ids, region.vertices)]
+        own = np.asarray(region.distances) <= 0.0  # the FDP's vertex (and welded copies)
+        scale = w[own].max() if own.any() else 1.0
+        w = w / max(scale, 1e-12)
+        w[own] = 1.0
+        out.append(np.minimum(w, 1.0))
+    return out
 
 
 def groups_of(faps: Collection[int]) -> list[list[int]]:

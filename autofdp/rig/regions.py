@@ -168,6 +168,9 @@ class Barrier:
         Multipliers in [0, 1] of the weights of the upper (lower) FDPs' regions.
     upper_distance, lower_distance : (n,) float64
         The race's distances to each side (cut graph, mesh units, inf beyond its reach).
+    lower_path : (q,) int64
+        Vertex ids of the lower contour (the other lip's or lid's edge), in order; empty when
+        it could not be traced.
     """
 
     name: str
@@ -179,6 +182,7 @@ class Barrier:
     lower_factor: np.ndarray = field(repr=False)
     upper_distance: np.ndarray = field(repr=False)
     lower_distance: np.ndarray = field(repr=False)
+    lower_path: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64), repr=False)
 
 
 @cache
@@ -442,7 +446,7 @@ class RegionBuilder:
         waypoints = next(b for b in BARRIERS if b[0] == name)[1:3]
         self._guard(up_factor, low_factor, path, lower_path, unit, waypoints)
         return Barrier(name, path, cuts, tuple(up_fdps), tuple(low_fdps), up_factor, low_factor,
-                       d_up, d_low)
+                       d_up, d_low, np.asarray(lower_path, np.int64))
 
     def _guard(self, up_factor: np.ndarray, low_factor: np.ndarray, path: np.ndarray,
                lower_path: np.ndarray, unit: str,

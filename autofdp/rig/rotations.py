@@ -327,8 +327,8 @@ LIDS = {
 }
 #: How far up (the top lid) or down (the bottom lid) from the lid margin the lid's motion fades
 #: out, in ES0: the top lid moves up to its crease (8-10 mm over 63), the skin above stays; the
-#: bottom lid is lower still.
-LID_REACH = {"upper": 0.15, "lower": 0.1}
+#: bottom lid down to where it meets the cheek.
+LID_REACH = {"upper": 0.2, "lower": 0.2}
 #: The lid margin travels together between its corners; its motion fades to the corners over
 #: this fraction of the eye's width at each end.
 LID_CORNER_FADE = 0.1
@@ -336,8 +336,8 @@ LID_CORNER_FADE = 0.1
 EYEBALL_RADIUS_ESTIMATE = 0.19
 
 
-def lid_rotations(builder: RegionBuilder, rig: Mapping,
-                  eyeball_centers: Mapping[str, np.ndarray]) -> tuple[dict, list[str]]:
+def lid_rotations(builder: RegionBuilder, rig: Mapping, eyeball_centers: Mapping[str, np.ndarray],
+                  regions: Mapping | None = None) -> tuple[dict, list[str]]:
     """FAPs 19-22 as the lids turning about the eyeball's centre; ``(entries, notes)``.
 
     A lid slides over the eye: its margin travels from corner to corner as one, along the
@@ -375,10 +375,25 @@ def lid_rotations(builder: RegionBuilder, rig: Mapping,
         for fap, point, which, factor in ((up_fap, up_fdp, "upper", barrier.upper_factor),
                                           (low_fap, low_fdp, "lower", barrier.lower_factor)):
             reach = LID_REACH[which] * es0
-            margin = builder.cut_solver.distance(barrier.path, max_distance=reach)
+            # The lid's own margin: the cut line for the top lid, the lower contour for the
+            # bottom one (on an open eye the two are the opening's height apart).
+            edge = barrier.path if which == "upper" or len(barrier.lower_path) < 2 \
+                else barrier.lower_path
+            # The lid's own point counts as margin too: a traced contour can run inside a
+            # socket, away from the skin a shut lid shows (Lee Perry-Smith's scan).
+            sources = np.unique(np.concatenate([np.asarray(edge, np.int64),
+                                                [builder.fdp_vertex(point),
+                                                 builder.skin_vertex(point)]]))
+            margin = builder.cut_solver.distance(sources, max_distance=reach)
             w = np.where(np.isfinite(margin),
                          falloff_weights(np.nan_to_num(margin, posinf=reach), reach, "cosine"),
                          0.0) * along * factor
+            if regions is not None and point in regions:
+                # Within the lid point's own region: its barriers and guards say which skin is
+                # this lid's where the traced contour and the opening disagree.
+                inside = np.zeros(len(w), bool)
+                inside[np.asarray(regions[point].vertices, np.int64)] = True
+                w[~inside] = 0.0
             own = builder.fdp_vertex(point)
             w[own] = 1.0
             ids = np.flatnonzero(w > 1e-6)
@@ -409,7 +424,7 @@ def build_rotations(vertices: np.ndarray, faces: np.ndarray, rig: Mapping, regio
     rig : dict
         The labelled rig.
     regions : mapping of str to Region
-        The regions (unused by the rotations themselves; kept for the interface).
+        The regions: the lids keep to their points' regions (barriers and guards).
     jaw : str
         ``"rotation"`` or ``"translation"`` (no FAP 3 entry: it is a FaceDefTable).
     builder : RegionBuilder, optional
@@ -458,7 +473,7 @@ def build_rotations(vertices: np.ndarray, faces: np.ndarray, rig: Mapping, regio
             del notes[key]
 
     if lids:
-        lid_entries, lid_notes = lid_rotations(builder, rig, centers)
+        lid_entries, lid_notes = lid_rotations(builder, rig, centers, regions)
         out.update(lid_entries)
         notes["lids"] = "; ".join(lid_notes)
 

@@ -1,0 +1,184 @@
+"""How the rig moves: each FAP means what Table C-1 says, fields are smooth, parts are carried.
+
+The bundled face (always there) and, when ../shared is present, ICT FaceKit and MakeHuman: real
+meshes made by others. The artist-made expression shapes are not read here (they measure the
+motion in the README; the product and its tests never learn from them).
+"""
+
+from __future__ import annotations
+
+import copy
+
+import numpy as np
+import pytest
+from conftest import labelled
+
+from autofdp.animate.deform import Deformer, unidirectional_faps
+from autofdp.fapu import FaceFrame
+from autofdp.geometry.components import connected_parts
+from autofdp.resources import fap_table
+from autofdp.rig.facedeftable import blend_group, field_directions, translation_faps
+from autofdp.rig.regions import Region
+from autofdp.workflow import add_animation_data
+
+_rigs: dict[str, tuple] = {}
+
+
+def rigged(name: str):
+    """(mesh, rig with animation data, Deformer) of a labelled mesh, once per session."""
+    if name not in _rigs:
+        mesh, labels = labelled(name)
+        rig = add_animation_data(mesh, copy.deepcopy(labels))
+        _rigs[name] = (mesh, rig, Deformer(mesh.vertices, rig))
+    return _rigs[name]
+
+
+def _move(deformer: Deformer, fap: int, value: float) -> np.ndarray:
+    values = np.zeros((1, 69))
+    values[0, fap] = value
+    return deformer.deform(values)[0].astype(float) - deformer.neutral
+
+
+def _table_axis(rig: dict, fap: int) -> np.ndarray:
+    row = fap_table()[fap]
+    axis = FaceFrame.from_dict(rig["frame"]).to_mesh_direction(
+        np.array([float(row["dx"]), float(row["dy"]), float(row["dz"])]))
+    return axis / np.linalg.norm(axis)
+
+
+# Table C-1: a FAP of value v moves its FDP by v x FAPU / 1024 along the table's direction. The
+# jaw's rotation is linear in its angle, so its chin is checked at a small value, where an arc
+# and its chord differ by far less than this; a lid's angle is set for the full closure.
+ALONG_TOLERANCE = 0.05
+
+
+@pytest.mark.parametrize("name", ["fixture", "ict"])
+def test_every_fap_moves_its_fdp_by_its_value_along_table_c1(name):
+    mesh, rig, deformer = rigged(name)
+    fdp = rig["fdp"]
+    checked = []
+    for fap, (point, unit, _) in translation_faps().items():
+        if point not in fdp or (str(fap) not in rig["facedeftables"]
+                                and str(fap) not in rig["rotations"]):
+            continue
+        # A lid turns about the eyeball: its angle is set so that 1024 closes the opening.
+        is_lid = rig["rotations"].get(str(fap), {}).get("kind") == "lid"
+        value = 1024.0 if is_lid else 64.0
+        expected = value * rig["fapu"][unit + "0"] / 1024.0
+        moved = _move(deformer, fap, value)[fdp[point]["vertex"]] @ _table_axis(rig, fap)
+        assert moved == pytest.approx(expected, rel=ALONG_TOLERANCE), (fap, point)
+        checked.append(fap)
+    assert len(checked) >= 40, checked
+
+
+@pytest.mark.parametrize("name", ["fixture", "ict"])
+def test_fields_are_blended_so_equal_values_do_not_add_up(name):
+    # All the FAPs that move points the same way (e.g. every lip point down), at one value: no
+    # vertex moves further than that value's distance along their common direction.
+    mesh, rig, deformer = rigged(name)
+    groups: dict[tuple, list[int]] = {}
+    # Thrust and shift move the jaw's bone, which carries the lips: pushing a lip as well adds
+    # to it, as it should (different actions, not two points of one feature).
+    carried = (14, 15) if "3" in rig["rotations"] else ()
+    for fap, (_, unit, direction) in translation_faps().items():
+        if str(fap) in rig["facedeftables"] and fap not in carried:
+            groups.setdefault((unit, direction), []).append(fap)
+    for (unit, _), faps in groups.items():
+        if len(faps) < 2:
+            continue
+        values = np.zeros((1, 69))
+        values[0, faps] = 256.0
+        moved = deformer.deform(values)[0].astype(float) - deformer.neutral
+        along = moved @ _table_axis(rig, faps[0])
+        limit = 256.0 * rig["fapu"][unit + "0"] / 1024.0
+        # 2 %: the tables are stored to 6 digits and played in float32; the cheek puff and the
+        # corner stretch follow the surface, which changes their direction, not their share.
+        assert along.max() <= limit * 1.02, (faps, along.max() / limit)
+
+
+def test_blend_group_is_exact_at_each_fdp_and_a_partition_between():
+    # Two regions on a line of vertices 0..20, FDPs at 5 and 9, radius 8: each weight is 1 at
+    # its own FDP, 0 at the other's, and the two never sum above 1.
+    x = np.arange(21.0)
+
+    def region(center: int) -> Region:
+        d = np.abs(x - center)
+        ids = np.flatnonzero(d < 8)
+        w = 0.5 * (1 + np.cos(np.pi * d[ids] / 8))
+        return Region(str(center), center, 8.0, "cosine", ids, d[ids], w)
+
+    a, b = region(5), region(9)
+    wa, wb = blend_group([a, b])
+    full = np.zeros((2, 21))
+    full[0, a.vertices], full[1, b.vertices] = wa, wb
+    assert full[0, 5] == 1.0 and full[1, 9] == 1.0
+    assert full[0, 9] == 0.0 and full[1, 5] == 0.0
+    assert full.sum(axis=0).max() <= 1.0 + 1e-12
+    # Smooth between them: no weight jumps by more than a cosine step (1 / 8 of the radius).
+    assert np.abs(np.diff(full, axis=1)).max() < 0.6
+
+
+def test_a_field_keeps_the_table_component_exactly():
+    axis = np.array([1.0, 0.0, 0.0])
+    normals = np.array([[0.6, 0.0, 0.8], [0.0, 0.0, 1.0], [1.0, 0.0, 0.0], [0.0, 0.0, 0.0]])
+    for field in ("tangent", "normal"):
+        d = field_directions(axis, normals, field)
+        assert np.allclose(d @ axis, 1.0)
+    tangent = field_directions(axis, normals, "tangent")
+    assert np.allclose(tangent[0], [1.0, 0.0, -0.75])  # along the surface, kept at x = 1
+    assert np.allclose(field_directions(axis, normals, "normal")[0], [1.0, 0.0, 4 / 3])
+    # The normal field of a surface edge-on to x (normal along z) falls back to x itself.
+    assert np.allclose(field_directions(axis, normals, "normal")[1], axis)
+
+
+def test_unidirectional_faps_do_not_move_below_zero():
+    mesh, rig, deformer = rigged("fixture")
+    assert {3, 14, 41, 42} <= set(unidirectional_faps().tolist())
+    for fap in (3, 14):
+        assert np.abs(_move(deformer, fap, -300)).max() == 0.0
+        assert np.abs(_move(deformer, fap, 300)).max() > 0.0
+
+
+@pytest.mark.parametrize("name", ["ict", "makehuman"])
+def test_the_top_lids_close_the_eye(name):
+    # FAP 19/20 at 1024 (IRISD0: the whole opening) bring each top lid's FDP down to the
+    # bottom lid's; the lid margin travels as one, so the middle of the opening closes too.
+    mesh, rig, deformer = rigged(name)
+    fdp = rig["fdp"]
+    frame = FaceFrame.from_dict(rig["frame"])
+    moved = mesh.vertices + _move(deformer, 19, 1024) + _move(deformer, 20, 1024)
+    for top, bottom in (("3.1", "3.3"), ("3.2", "3.4")):
+        y = frame.to_face(np.stack([mesh.vertices[fdp[top]["vertex"]],
+                                    mesh.vertices[fdp[bottom]["vertex"]],
+                                    moved[fdp[top]["vertex"]]]))[:, 1]
+        gap = y[0] - y[1]
+        assert gap > 0.1 * rig["fapu"]["ES0"], f"{name} {top}: the eye is not open"
+        # 20 %: what the issue's ray count allows to stay visible of the opening.
+        assert abs(y[2] - y[1]) < 0.2 * gap, (name, top, (y[2] - y[1]) / gap)
+
+
+def test_ict_eyeball_shells_lashes_and_lower_teeth_are_carried():
+    mesh, rig, deformer = rigged("ict")
+    labels = connected_parts(mesh.faces, len(mesh.vertices))
+    fdp = rig["fdp"]
+    # Both shells of the left eyeball (the two largest parts within the eye's radius of its
+    # centre) turn together with FAP 23.
+    center = np.asarray(rig["rotations"]["23"]["center"])
+    near = np.linalg.norm(mesh.vertices - center, axis=1) < 0.3 * rig["fapu"]["ES0"]
+    parts, sizes = np.unique(labels[near], return_counts=True)
+    shells = parts[np.argsort(-sizes)][1:3]  # the first is the skin around the eye
+    turn = np.linalg.norm(_move(deformer, 23, 20000), axis=1)
+    for shell in shells:
+        assert np.median(turn[labels == shell]) > 0.5 * turn.max(), shell
+    # The upper lashes near 3.1 come down with the top lid.
+    skin = labels[fdp["3.1"]["vertex"]]
+    lid = np.linalg.norm(_move(deformer, 19, 1024), axis=1)
+    lash = (labels != skin) & ~np.isin(labels, shells) & \
+        (np.linalg.norm(mesh.vertices - mesh.vertices[fdp["3.1"]["vertex"]], axis=1)
+         < 0.05 * rig["fapu"]["ES0"])
+    assert lash.any() and np.median(lid[lash]) > 0.5 * lid[fdp["3.1"]["vertex"]]
+    # A lower tooth (a part below the mouth, behind the lips) follows the opening jaw.
+    jaw = np.linalg.norm(_move(deformer, 3, 512), axis=1)
+    carried = np.asarray(rig["rotations"]["3"]["vertices"])
+    teeth = np.unique(labels[carried][labels[carried] != skin])
+    assert len(teeth) >= 4 and all(np.median(jaw[labels == t]) > 0 for t in teeth)
