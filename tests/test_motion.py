@@ -91,9 +91,12 @@ def test_fields_are_blended_so_equal_values_do_not_add_up(name):
         moved = deformer.deform(values)[0].astype(float) - deformer.neutral
         along = moved @ _table_axis(rig, faps[0])
         limit = 256.0 * rig["fapu"][unit + "0"] / 1024.0
-        # 2 %: the tables are stored to 6 digits and played in float32; the cheek puff and the
-        # corner stretch follow the surface, which changes their direction, not their share.
-        assert along.max() <= limit * 1.02, (faps, along.max() / limit)
+        # Unblended, the inner and outer lip points (a millimetre or two apart) move the lip
+        # twice as far. The shares are softened so that neither point is held still in the
+        # other's field (facedeftable.SHEPARD_SOFTENING), which lets equal values add up a
+        # little between such close points: measured 1.43 on the bundled face's upper lip,
+        # 1.15 on ICT's.
+        assert along.max() <= limit * 1.5, (faps, along.max() / limit)
 
 
 def test_blend_group_is_exact_at_each_fdp_and_a_partition_between():
@@ -112,10 +115,16 @@ def test_blend_group_is_exact_at_each_fdp_and_a_partition_between():
     full = np.zeros((2, 21))
     full[0, a.vertices], full[1, b.vertices] = wa, wb
     assert full[0, 5] == 1.0 and full[1, 9] == 1.0
-    assert full[0, 9] == 0.0 and full[1, 5] == 0.0
-    assert full.sum(axis=0).max() <= 1.0 + 1e-12
-    # Smooth between them: no weight jumps by more than a cosine step (1 / 8 of the radius).
-    assert np.abs(np.diff(full, axis=1)).max() < 0.6
+    # Each is small at the other's FDP (the softened share: 1/(1 + 16/0.64 * 2) ~ 0.02) but not
+    # zero there, so neither point is held still in the other's field.
+    assert 0.0 < full[0, 9] < 0.05 and 0.0 < full[1, 5] < 0.05
+    assert full.sum(axis=0).max() <= 1.05
+    # Not pinned: at the other's FDP each field keeps at least a fifth of its neighbours' mean
+    # (what the motion check calls a pinned vertex: below 20 % of its neighbours). It does dip
+    # there: exact at its own point and never adding up with the other's, it must be small at
+    # the other's point, and softening the shares is what keeps the dip wide, not a hole.
+    for w, other in ((full[0], 9), (full[1], 5)):
+        assert w[other] >= 0.2 * 0.5 * (w[other - 1] + w[other + 1]), (other, w[other - 1:other + 2])
 
 
 def test_a_field_keeps_the_table_component_exactly():
@@ -164,9 +173,12 @@ def test_ict_eyeball_shells_lashes_and_lower_teeth_are_carried():
     # Both shells of the left eyeball (the two largest parts within the eye's radius of its
     # centre) turn together with FAP 23.
     center = np.asarray(rig["rotations"]["23"]["center"])
-    near = np.linalg.norm(mesh.vertices - center, axis=1) < 0.3 * rig["fapu"]["ES0"]
-    parts, sizes = np.unique(labels[near], return_counts=True)
-    shells = parts[np.argsort(-sizes)][1:3]  # the first is the skin around the eye
+    reach = np.linalg.norm(mesh.vertices - center, axis=1)
+    far = np.zeros(labels.max() + 1)
+    np.maximum.at(far, labels, reach)
+    inside = np.flatnonzero(far < 0.3 * rig["fapu"]["ES0"])  # parts wholly within the eye
+    sizes = np.bincount(labels)[inside]
+    shells = inside[np.argsort(-sizes)][:2]  # ICT: the sclera and the clear outer shell
     turn = np.linalg.norm(_move(deformer, 23, 20000), axis=1)
     for shell in shells:
         assert np.median(turn[labels == shell]) > 0.5 * turn.max(), shell

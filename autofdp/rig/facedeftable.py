@@ -185,6 +185,8 @@ SHEPARD_POWER = 2.0
 #: group that lies close to another (the inner and outer lip midpoints, often one or two edges
 #: apart) is not held still in the other's region: it moves with its neighbours.
 SHEPARD_SOFTENING = 0.1
+#: ... and by no more than this fraction of the distance to the group's nearest other point.
+NEAREST_SOFTENING = 0.5
 
 
 def blend_group(regions: Sequence) -> list[np.ndarray]:
@@ -199,7 +201,8 @@ def blend_group(regions: Sequence) -> list[np.ndarray]:
     ``E = 1 - prod_m (1 - phi_m)``,
 
     with ``phi_m`` a region's own weight (its fall-off, barriers and side fade), ``d_m`` the
-    geodesic distance to its FDP, ``e_m`` :data:`SHEPARD_SOFTENING` of its radius, and ``c_k``
+    geodesic distance to its FDP, ``e_m`` :data:`SHEPARD_SOFTENING` of its radius (at most
+    :data:`NEAREST_SOFTENING` of the way to the group's nearest other point), and ``c_k``
     the value of the rest at FDP k. So ``W_k`` is exactly 1 at FDP k (each FAP moves its own
     point by its value), small at the group's other FDPs and smooth everywhere, and equal
     values add up only where two of the group's points are closer than a few ``e``.
@@ -225,7 +228,15 @@ def blend_group(regions: Sequence) -> list[np.ndarray]:
         at = np.searchsorted(ids, region.vertices)
         phi[k, at] = region.weights
         dist[k, at] = region.distances
-    soft = np.array([SHEPARD_SOFTENING * float(r.radius) for r in regions])[:, None]
+    # Softened by a tenth of the radius, but by no more than half the distance to the group's
+    # nearest other point: two points closer than that would otherwise each move the other
+    # almost fully, and equal values would add up.
+    fdp_cols = [np.searchsorted(ids, int(r.vertex)) for r in regions]
+    soft = np.empty((len(regions), 1))
+    for k, region in enumerate(regions):
+        others = [dist[k, c] for j, c in enumerate(fdp_cols) if j != k]
+        soft[k, 0] = min([SHEPARD_SOFTENING * float(region.radius)]
+                         + [NEAREST_SOFTENING * d for d in others if np.isfinite(d) and d > 0])
     with np.errstate(invalid="ignore"):
         share = phi / (dist ** SHEPARD_POWER + soft ** SHEPARD_POWER)
     share[~np.isfinite(share)] = 0.0
