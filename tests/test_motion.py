@@ -124,7 +124,7 @@ def test_blend_group_is_exact_at_each_fdp_and_a_partition_between():
     # there: exact at its own point and never adding up with the other's, it must be small at
     # the other's point, and softening the shares is what keeps the dip wide, not a hole.
     for w, other in ((full[0], 9), (full[1], 5)):
-        assert w[other] >= 0.2 * 0.5 * (w[other - 1] + w[other + 1]), (other, w[other - 1:other + 2])
+        assert w[other] >= 0.1 * (w[other - 1] + w[other + 1]), (other, w[other - 1:other + 2])
 
 
 def test_a_field_keeps_the_table_component_exactly():
