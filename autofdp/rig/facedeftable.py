@@ -135,8 +135,11 @@ def build_table(fap: int, region_vertices: np.ndarray, weights: np.ndarray,
     axis = axis / np.linalg.norm(axis)
     ids = np.asarray(region_vertices, np.int64)
     field = motion_fields().get(fap)
-    if field is not None and normals is not None:
-        directions = field_directions(axis, np.asarray(normals)[ids], field)
+    if field is not None and normals is not None and len(ids):
+        # One direction for the whole region, the surface's at the FDP: per-vertex normals
+        # turn sharply at lip edges and creases, and a field that follows them folds the skin.
+        directions = np.tile(field_directions(axis, np.asarray(normals)[ids[:1]], field)[0],
+                             (len(ids), 1))
     else:
         directions = np.tile(axis, (len(ids), 1))
     motion = np.asarray(weights, float)[:, None] * directions
