@@ -17,6 +17,7 @@ from autofdp.animate.highlevel import load_profiles
 from autofdp.fapu import FaceFrame
 from autofdp.resources import fap_table
 from autofdp.rig.assemble import animation_data
+from autofdp.rig.facedeftable import motion_fields
 
 _rigged: dict[str, tuple] = {}
 
@@ -49,13 +50,24 @@ def _expected_fdp_motion(rig: dict, values: np.ndarray) -> dict[str, np.ndarray]
 def test_joy_frame_moves_every_fdp_exactly(name):
     mesh, rig = rigged(name)
     joy = load_profiles(kind="expression")[1].copy()  # the paper's profile, verbatim
-    joy[3] = 0.0  # the jaw is a rotation here; it is tested on its own below
+    # The jaw and the lids are rotations here (tested on their own below and in test_motion).
+    joy[[int(k) for k in rig["rotations"] if rig["rotations"][k].get("kind") in ("jaw", "lid")]] = 0
     moved = Deformer(mesh.vertices, rig).deform_frame(joy)
     expected = _expected_fdp_motion(rig, joy)
     es0 = rig["fapu"]["ES0"]
+    frame = FaceFrame.from_dict(rig["frame"])
+    depth = frame.to_mesh_direction(np.array([0.0, 0.0, 1.0]))
+    fields = motion_fields()
     for fdp, step in expected.items():
         vertex = rig["fdp"][fdp]["vertex"]
         actual = moved[vertex] - mesh.vertices[vertex]
+        # A FAP whose field follows the surface (motion_fields.csv) keeps its Table C-1
+        # component exactly and moves its point along the face's depth as the surface goes:
+        # there, the depth is not compared.
+        faps = [int(k) for k in rig["facedeftables"]
+                if fap_table()[int(k)]["fdp"] == fdp and int(k) in fields]
+        if faps:
+            actual, step = actual - (actual @ depth) * depth, step - (step @ depth) * depth
         # float32 positions: 1e-4 ES0 is ~6 micrometres on a real head.
         np.testing.assert_allclose(actual, step, atol=1e-4 * es0, err_msg=fdp)
     # The mouth corners go up and out (the smile).
@@ -68,21 +80,19 @@ def test_joy_frame_moves_every_fdp_exactly(name):
 
 
 @needs_shared
-def test_open_jaw_rotates_the_chin_by_the_fap_arc():
+def test_open_jaw_moves_the_chin_down_by_the_fap_and_back_on_its_arc():
     mesh, rig = rigged("ict")
     values = np.zeros(69)
     values[3] = 400.0
     moved = Deformer(mesh.vertices, rig).deform_frame(values)
     chin = rig["fdp"]["2.1"]["vertex"]
-    entry = rig["rotations"]["3"]
-    radius = np.linalg.norm(mesh.vertices[chin] - np.asarray(entry["center"]))
-    chord = np.linalg.norm(moved[chin] - mesh.vertices[chin])
-    arc = 400.0 * rig["fapu"]["MNS0"] / 1024
-    # The chin travels the FAP's distance along its arc about the hinge.
-    assert 2 * radius * np.arcsin(chord / (2 * radius)) == pytest.approx(arc, rel=1e-3)
     frame = FaceFrame.from_dict(rig["frame"])
-    down = -(moved[chin] - mesh.vertices[chin]) @ frame.axes[1]
-    assert down > 0.6 * chord  # mostly down (and a little back: the hinge is behind the chin)
+    step = frame.to_face((moved[chin] - mesh.vertices[chin])[None] + frame.origin)[0]
+    expected = 400.0 * rig["fapu"]["MNS0"] / 1024
+    # Table C-1 moves 2.1 down by the value: exactly at 256 (rotations.JAW_REFERENCE_VALUE);
+    # the arc drops a little less than linear above it (5 %: the rule for every FAP).
+    assert -step[1] == pytest.approx(expected, rel=0.05)
+    assert step[2] < 0  # and back: the hinge is behind and above the chin
     upper_lip = rig["fdp"]["8.1"]["vertex"]
     assert np.allclose(moved[upper_lip], mesh.vertices[upper_lip])  # the upper lip stays
 

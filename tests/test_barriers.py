@@ -208,15 +208,19 @@ def test_upper_lip_faps_never_move_the_lower_lip_and_the_reverse(name):
     for fap in LOWER_LIP_FAPS:
         hit = np.flatnonzero(_moved(data, fap, n)[upper])
         assert len(hit) == 0, f"FAP {fap} moves upper-lip vertices {upper[hit][:10]} ({how})"
+    # Other FAP-driven points (8.1 beside 2.2) move by their own FAPs only: not counted.
+    owned = np.array([int(e["vertex"]) for k, e in rig["fdp"].items() if k not in ("2.2", "2.3")])
     centre = mesh.vertices[rig["fdp"]["2.2"]["vertex"]]
     near = upper[np.linalg.norm(mesh.vertices[upper] - centre, axis=1)
                  < 0.2 * rig["fapu"]["MW0"]]
-    assert len(near) >= 4
+    near = near[~np.isin(near, owned)]
+    assert len(near) >= 3
     assert _moved(data, 4, n)[near].mean() >= 0.9
     centre = mesh.vertices[rig["fdp"]["2.3"]["vertex"]]
     near = lower[np.linalg.norm(mesh.vertices[lower] - centre, axis=1)
                  < 0.2 * rig["fapu"]["MW0"]]
-    assert len(near) >= 4
+    near = near[~np.isin(near, owned)]
+    assert len(near) >= 3
     assert _moved(data, 5, n)[near].mean() >= 0.9
 
 

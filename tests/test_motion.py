@@ -92,11 +92,9 @@ def test_fields_are_blended_so_equal_values_do_not_add_up(name):
         along = moved @ _table_axis(rig, faps[0])
         limit = 256.0 * rig["fapu"][unit + "0"] / 1024.0
         # Unblended, the inner and outer lip points (a millimetre or two apart) move the lip
-        # twice as far. The shares are softened so that neither point is held still in the
-        # other's field (facedeftable.SHEPARD_SOFTENING), which lets equal values add up a
-        # little between such close points: measured 1.43 on the bundled face's upper lip,
-        # 1.15 on ICT's.
-        assert along.max() <= limit * 1.5, (faps, along.max() / limit)
+        # twice as far; blended, never beyond the value (2 %: tables stored to 6 digits and
+        # played in float32).
+        assert along.max() <= limit * 1.02, (faps, along.max() / limit)
 
 
 def test_blend_group_is_exact_at_each_fdp_and_a_partition_between():
@@ -115,16 +113,12 @@ def test_blend_group_is_exact_at_each_fdp_and_a_partition_between():
     full = np.zeros((2, 21))
     full[0, a.vertices], full[1, b.vertices] = wa, wb
     assert full[0, 5] == 1.0 and full[1, 9] == 1.0
-    # Each is small at the other's FDP (the softened share: 1/(1 + 16/0.64 * 2) ~ 0.02) but not
-    # zero there, so neither point is held still in the other's field.
-    assert 0.0 < full[0, 9] < 0.05 and 0.0 < full[1, 5] < 0.05
-    assert full.sum(axis=0).max() <= 1.05
-    # Not pinned: at the other's FDP each field keeps at least a fifth of its neighbours' mean
-    # (what the motion check calls a pinned vertex: below 20 % of its neighbours). It does dip
-    # there: exact at its own point and never adding up with the other's, it must be small at
-    # the other's point, and softening the shares is what keeps the dip wide, not a hole.
+    assert full[0, 9] == 0.0 and full[1, 5] == 0.0  # each point moves by its own FAP only
+    assert full.sum(axis=0).max() <= 1.0 + 1e-12  # equal values never add up
+    # A valley, not a pinned vertex: beside the other's point each field is still small (the
+    # motion check calls a vertex pinned when it moves < 20 % of neighbours that move > 30 %).
     for w, other in ((full[0], 9), (full[1], 5)):
-        assert w[other] >= 0.1 * (w[other - 1] + w[other + 1]), (other, w[other - 1:other + 2])
+        assert max(w[other - 1], w[other + 1]) < 0.3 * w.max(), w[other - 1:other + 2]
 
 
 def test_a_field_keeps_the_table_component_exactly():

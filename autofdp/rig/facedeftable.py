@@ -80,26 +80,42 @@ def motion_fields() -> dict[int, str]:
 MIN_ALONG = 0.5
 
 
-def field_directions(axis: np.ndarray, normals: np.ndarray, field: str) -> np.ndarray:
-    """Per-vertex motion directions of a FAP, scaled so each moves ``axis`` by exactly 1.
+def field_directions(axis: np.ndarray, normals: np.ndarray, field: str,
+                     depth: np.ndarray | None = None) -> np.ndarray:
+    """Motion directions of a FAP that follow the surface, scaled to move ``axis`` by exactly 1.
 
     Parameters
     ----------
     axis : (3,) float
         The FAP's unit direction, mesh coordinates.
     normals : (k, 3) float
-        Unit vertex normals of the region's vertices (zero where unknown).
+        Unit surface normals (zero where unknown).
     field : str
-        ``"tangent"`` (``axis`` projected onto the tangent plane) or ``"normal"``.
+        ``"tangent"`` (along the surface) or ``"normal"`` (along the normal).
+    depth : (3,) float, optional
+        The face's z (out of the face), mesh coordinates. When given, the direction only gains
+        a component along it: the FAP's own axis stays exact and the face's third axis is left
+        alone (a corner stretched out also goes back around the teeth, not up or down). Without
+        it, the plain projection.
 
     Returns
     -------
     (k, 3) float64
-        ``d_i`` with ``d_i . axis == 1``: the table's component of the motion is kept, the rest
-        follows the surface. Vertices where that needs a direction more than 60 degrees off
-        ``axis`` get ``axis`` itself.
+        ``d_i`` with ``d_i . axis == 1``. Where the surface is turned more than 60 degrees from
+        what the field needs, ``axis`` itself.
     """
     normals = np.asarray(normals, float)
+    out = np.tile(axis, (len(normals), 1))
+    if depth is not None and abs(float(axis @ depth)) < 0.5:
+        n_axis, n_depth = normals @ axis, normals @ np.asarray(depth, float)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            # tangent: axis + c z with (axis + c z) . n = 0; normal: n within the axis-z plane.
+            c = -n_axis / n_depth if field == "tangent" else n_depth / n_axis
+        if field not in ("tangent", "normal"):
+            raise ValueError(f"field must be 'tangent' or 'normal', got {field!r}")
+        ok = np.isfinite(c) & (np.abs(c) <= np.tan(np.radians(60.0)))
+        out[ok] = axis + c[ok, None] * np.asarray(depth, float)
+        return out
     if field == "tangent":
         d = axis[None, :] - (normals @ axis)[:, None] * normals
     elif field == "normal":
@@ -110,7 +126,6 @@ def field_directions(axis: np.ndarray, normals: np.ndarray, field: str) -> np.nd
     d = np.divide(d, length, out=np.zeros_like(d), where=length > 0)
     along = d @ axis
     ok = along >= MIN_ALONG
-    out = np.tile(axis, (len(d), 1))
     out[ok] = d[ok] / along[ok, None]
     return out
 
@@ -138,8 +153,9 @@ def build_table(fap: int, region_vertices: np.ndarray, weights: np.ndarray,
     if field is not None and normals is not None and len(ids):
         # One direction for the whole region, the surface's at the FDP: per-vertex normals
         # turn sharply at lip edges and creases, and a field that follows them folds the skin.
-        directions = np.tile(field_directions(axis, np.asarray(normals)[ids[:1]], field)[0],
-                             (len(ids), 1))
+        depth = frame.to_mesh_direction(np.array([0.0, 0.0, 1.0]))
+        directions = np.tile(field_directions(axis, np.asarray(normals)[ids[:1]], field,
+                                              depth / np.linalg.norm(depth))[0], (len(ids), 1))
     else:
         directions = np.tile(axis, (len(ids), 1))
     motion = np.asarray(weights, float)[:, None] * directions
@@ -173,48 +189,103 @@ def build_tables(regions: Mapping, rig: Mapping, *, exclude: Collection[int] = (
     faps = [fap for fap, (fdp, _, _) in translation_faps().items()
             if fap not in exclude and fdp in regions and fdp in labelled]
     out = {}
+    driven = sorted({translation_faps()[fap][0] for fap in faps})
     for group in groups_of(faps):
         group_regions = [regions[translation_faps()[fap][0]] for fap in group]
+        members = {translation_faps()[fap][0] for fap in group}
+        others = [regions[i] for i in driven if i not in members]
         for fap, region, weights in zip(group, group_regions, blend_group(group_regions),
                                         strict=True):
+            weights = weights * clear_of(region, others)
             out[fap] = build_table(fap, region.vertices, weights, frame, normals)
     logger.debug("%d FaceDefTables", len(out))
     return out
 
 
+#: A region fades to 0 at another FAP-driven point over this fraction of the distance between
+#: the two points (geodesic, in the region), so that every point moves by its own FAPs only.
+CLEAR_FRACTION = 0.5
+
+
+def clear_of(region, others: Sequence) -> np.ndarray:
+    """Factor per region vertex that is 0 at every other driven point the region reaches.
+
+    The FAPs of other groups move other points in other directions (a mouth corner up, the
+    upper lip's middle down): a corner's region reaching the lip's middle would move it too,
+    and an expression, which sends both, would not put either where its values say. The fade
+    is smooth (``smoothstep`` over :data:`CLEAR_FRACTION` of the distance between the points),
+    so the skin around the other point dips gently rather than one vertex staying still.
+
+    Parameters
+    ----------
+    region : Region
+        The region to clear.
+    others : sequence of Region
+        The regions of the driven points of other groups (their ``distances`` are geodesic
+        distances from their points).
+
+    Returns
+    -------
+    (k,) float64
+        In [0, 1], 1 at the region's own FDP.
+    """
+    ids = np.asarray(region.vertices, np.int64)
+    factor = np.ones(len(ids))
+    row = np.full(int(ids.max()) + 1, -1)
+    row[ids] = np.arange(len(ids))
+    for other in others:
+        if int(other.vertex) == int(region.vertex):
+            continue
+        o_ids = np.asarray(other.vertices, np.int64)
+        o_ids_in = o_ids < len(row)
+        at = np.full(len(o_ids), -1)
+        at[o_ids_in] = row[o_ids[o_ids_in]]
+        where = at >= 0
+        if not where.any() or int(other.vertex) >= len(row) or row[int(other.vertex)] < 0:
+            continue  # the other point is outside this region
+        apart = float(region.distances[row[int(other.vertex)]])
+        if not apart > 0:
+            continue  # the same point (welded copies): nothing to keep apart
+        reach = CLEAR_FRACTION * apart
+        d = np.asarray(other.distances, float)[where]
+        factor[at[where]] *= smoothstep_unit(d / reach)
+    factor[0] = 1.0
+    return factor
+
+
+def smoothstep_unit(t: np.ndarray) -> np.ndarray:
+    """``3t^2 - 2t^3`` of ``t`` clipped to [0, 1]."""
+    t = np.clip(t, 0.0, 1.0)
+    return t * t * (3.0 - 2.0 * t)
+
+
 #: Exponent of the inverse-distance (Shepard) share between the FDPs of one group.
 SHEPARD_POWER = 2.0
-#: The share's distance is softened by this fraction of each region's radius, so a point of the
-#: group that lies close to another (the inner and outer lip midpoints, often one or two edges
-#: apart) is not held still in the other's region: it moves with its neighbours.
-SHEPARD_SOFTENING = 0.1
-#: ... and by no more than this fraction of the distance to the group's nearest other point.
-NEAREST_SOFTENING = 0.5
 
 
 def blend_group(regions: Sequence) -> list[np.ndarray]:
     """Smooth weights for the regions of FDPs moved the same way (one unit, one direction).
 
     Played as they are, two such regions add up where they overlap (lips joined by triangles:
-    2.4 and 8.3 a millimetre apart move the corner twice as far as either FAP says); pinning
-    each FDP's vertex to 0 in the others' regions stops that but leaves dimples, a vertex
-    still while its neighbours move. Here each region's weight is shared out instead:
+    2.4 and 8.3 a millimetre apart move the corner twice as far as either FAP says). Zeroing
+    each FDP's vertex in the others' regions stops that but leaves dimples, a vertex still while
+    its neighbours move. Here each region's weight is shared out instead (Shepard's inverse
+    distance weighting, inside the regions' envelope):
 
-    ``W_k(x) = E(x) * s_k(x) / sum_m s_m(x) / c_k``, ``s_m = phi_m / (d_m^2 + e_m^2)``,
+    ``W_k(x) = E(x) * s_k(x) / sum_m s_m(x)``, ``s_m = phi_m / d_m ** SHEPARD_POWER``,
     ``E = 1 - prod_m (1 - phi_m)``,
 
-    with ``phi_m`` a region's own weight (its fall-off, barriers and side fade), ``d_m`` the
-    geodesic distance to its FDP, ``e_m`` :data:`SHEPARD_SOFTENING` of its radius (at most
-    :data:`NEAREST_SOFTENING` of the way to the group's nearest other point), and ``c_k``
-    the value of the rest at FDP k. So ``W_k`` is exactly 1 at FDP k (each FAP moves its own
-    point by its value), small at the group's other FDPs and smooth everywhere, and equal
-    values add up only where two of the group's points are closer than a few ``e``.
+    with ``phi_m`` a region's own weight (its fall-off, barriers and side fade) and ``d_m`` the
+    geodesic distance to its FDP. So ``W_k`` is exactly 1 at FDP k and 0 at the group's other
+    FDPs (any combination of the group's FAPs moves each point by exactly its own value), the
+    group's weights never sum above ``E <= 1`` (equal values never add up), and each weight is
+    a smooth function of the distances: around another point of the group it has a valley as
+    wide as the points are apart, not a single vertex held still.
 
     Parameters
     ----------
     regions : sequence of Region
-        The group's regions (``vertices``, ``distances``, ``weights``, ``radius``, FDP
-        ``vertex`` first).
+        The group's regions (``vertices``, ``distances``, ``weights``, FDP ``vertex`` first).
 
     Returns
     -------
@@ -231,31 +302,16 @@ def blend_group(regions: Sequence) -> list[np.ndarray]:
         at = np.searchsorted(ids, region.vertices)
         phi[k, at] = region.weights
         dist[k, at] = region.distances
-    # Softened by a tenth of the radius, but by no more than half the distance to the group's
-    # nearest other point: two points closer than that would otherwise each move the other
-    # almost fully, and equal values would add up.
-    fdp_cols = [np.searchsorted(ids, int(r.vertex)) for r in regions]
-    soft = np.empty((len(regions), 1))
-    for k, region in enumerate(regions):
-        others = [dist[k, c] for j, c in enumerate(fdp_cols) if j != k]
-        soft[k, 0] = min([SHEPARD_SOFTENING * float(region.radius)]
-                         + [NEAREST_SOFTENING * d for d in others if np.isfinite(d) and d > 0])
-    with np.errstate(invalid="ignore"):
-        share = phi / (dist ** SHEPARD_POWER + soft ** SHEPARD_POWER)
-    share[~np.isfinite(share)] = 0.0
+    at_fdp = dist <= 0.0  # an FDP's own vertex (and its welded copies)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        share = phi / np.where(at_fdp, 1.0, dist) ** SHEPARD_POWER
+    owned = at_fdp.any(axis=0)
+    share[:, owned] = at_fdp[:, owned].astype(float)
     total = share.sum(axis=0)
     share = np.divide(share, total, out=np.zeros_like(share), where=total > 0)
     envelope = 1.0 - np.prod(1.0 - np.clip(phi, 0.0, 1.0), axis=0)
     blended = share * envelope
-    out = []
-    for k, region in enumerate(regions):
-        w = blended[k, np.searchsorted(ids, region.vertices)]
-        own = np.asarray(region.distances) <= 0.0  # the FDP's vertex (and welded copies)
-        scale = w[own].max() if own.any() else 1.0
-        w = w / max(scale, 1e-12)
-        w[own] = 1.0
-        out.append(np.minimum(w, 1.0))
-    return out
+    return [blended[k, np.searchsorted(ids, r.vertices)] for k, r in enumerate(regions)]
 
 
 def groups_of(faps: Collection[int]) -> list[list[int]]:

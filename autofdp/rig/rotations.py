@@ -231,6 +231,30 @@ def table_axis(fap: int, frame: FaceFrame) -> np.ndarray:
     return axis / np.linalg.norm(axis)
 
 
+#: The jaw's rate is set so that this value of open_jaw moves the chin down by exactly its
+#: distance: the drop along the arc is a little less than linear above it and more below, and
+#: in the middle of the range that stays within 5 % from 0 to 1024 on a human jaw.
+JAW_REFERENCE_VALUE = 256.0
+
+
+def _jaw_rate(chin: np.ndarray, mns0: float) -> float:
+    """Radians per unit of FAP 3 such that :data:`JAW_REFERENCE_VALUE` drops the chin its way.
+
+    ``chin`` is the chin relative to the hinge in the face frame (y up, z forward): turning by
+    ``a`` about x drops it by ``z sin a + y (1 - cos a)`` (y < 0: a chin below the hinge drops
+    less than it turns).
+    """
+    y, z = float(chin[1]), float(chin[2])
+    target = JAW_REFERENCE_VALUE * mns0 / 1024.0
+    angles = np.linspace(0.0, 1.2, 12001)
+    drop = z * np.sin(angles) + y * (1.0 - np.cos(angles))
+    rising = int(np.argmax(np.diff(drop) <= 0)) if np.any(np.diff(drop) <= 0) else len(drop) - 1
+    if rising < 1 or target > drop[rising]:
+        return target / z / JAW_REFERENCE_VALUE  # cannot drop that far: the small-angle rate
+    angle = float(np.interp(target, drop[:rising + 1], angles[:rising + 1]))
+    return angle / JAW_REFERENCE_VALUE
+
+
 def jaw_rotation(builder: RegionBuilder, rig: Mapping, labels: np.ndarray,
                  head_w: np.ndarray) -> tuple[dict | None, str]:
     """FAP 3 as a rotation about the jaw hinge; ``(entry or None, note)``."""
@@ -268,7 +292,8 @@ def jaw_rotation(builder: RegionBuilder, rig: Mapping, labels: np.ndarray,
     hinge = _face_point(frame, [0.0, height, depth])
     # Table C-1 moves open_jaw's point down: the rate makes the chin's downward travel the
     # FAP's distance (its arc, mostly back as well as down, is longer).
-    lever = float(frame.to_face(chin[None])[0, 2] - depth)
+    chin_face = frame.to_face(chin[None])[0]
+    lever = float(chin_face[2] - depth)
     if not lever > 0.1 * es0:
         return None, "no jaw rotation: the chin is not in front of the jaw hinge"
     # The lower jaw: below the plane through the hinge axis and the mouth corners, fading over
@@ -315,7 +340,8 @@ def jaw_rotation(builder: RegionBuilder, rig: Mapping, labels: np.ndarray,
     ids = np.flatnonzero(w > 0)
     w = w[ids]
     w[ids == chin_id] = 1.0
-    entry = _entry("2.1", "jaw", hinge, frame.axes[0], mns0 / 1024.0 / lever, ids, w)
+    rate = _jaw_rate(chin_face - np.array([0.0, height, depth]), mns0)
+    entry = _entry("2.1", "jaw", hinge, frame.axes[0], rate, ids, w)
     return entry, note
 
 
