@@ -45,6 +45,13 @@ def _expected_fdp_motion(rig: dict, values: np.ndarray) -> dict[str, np.ndarray]
     return out
 
 
+def _table_axis(rig: dict, fap: int) -> np.ndarray:
+    row = fap_table()[fap]
+    axis = FaceFrame.from_dict(rig["frame"]).to_mesh_direction(
+        np.array([float(row["dx"]), float(row["dy"]), float(row["dz"])]))
+    return axis / np.linalg.norm(axis)
+
+
 @needs_shared
 @pytest.mark.parametrize("name", ["ict", "canonical"])
 def test_joy_frame_moves_every_fdp_exactly(name):
@@ -61,13 +68,15 @@ def test_joy_frame_moves_every_fdp_exactly(name):
     for fdp, step in expected.items():
         vertex = rig["fdp"][fdp]["vertex"]
         actual = moved[vertex] - mesh.vertices[vertex]
-        # A FAP whose field follows the surface (motion_fields.csv) keeps its Table C-1
-        # component exactly and moves its point along the face's depth as the surface goes:
-        # there, the depth is not compared.
-        faps = [int(k) for k in rig["facedeftables"]
-                if fap_table()[int(k)]["fdp"] == fdp and int(k) in fields]
-        if faps:
-            actual, step = actual - (actual @ depth) * depth, step - (step @ depth) * depth
+        # Each point moves by its own FAPs along their axes (Table C-1); along an axis none of
+        # its FAPs uses, neighbouring FAPs may move it (a lip's middle goes forward with the
+        # lip's push). A field that follows the surface (motion_fields.csv) adds depth.
+        own = [int(k) for k in rig["facedeftables"] if fap_table()[int(k)]["fdp"] == fdp]
+        axes = [_table_axis(rig, f) for f in own]
+        if any(f in fields for f in own):
+            axes = [a for a in axes if abs(a @ depth) < 0.5]
+        basis = np.array(axes).reshape(-1, 3)
+        actual, step = basis @ actual, basis @ step
         # float32 positions: 1e-4 ES0 is ~6 micrometres on a real head.
         np.testing.assert_allclose(actual, step, atol=1e-4 * es0, err_msg=fdp)
     # The mouth corners go up and out (the smile).

@@ -189,11 +189,19 @@ def build_tables(regions: Mapping, rig: Mapping, *, exclude: Collection[int] = (
     faps = [fap for fap, (fdp, _, _) in translation_faps().items()
             if fap not in exclude and fdp in regions and fdp in labelled]
     out = {}
-    driven = sorted({translation_faps()[fap][0] for fap in faps})
     for group in groups_of(faps):
         group_regions = [regions[translation_faps()[fap][0]] for fap in group]
         members = {translation_faps()[fap][0] for fap in group}
-        others = [regions[i] for i in driven if i not in members]
+        _, _, direction = translation_faps()[group[0]]
+        moves = [direction] + ([(0.0, 0.0, 1.0)] if any(f in motion_fields() for f in group)
+                               else [])
+        # The other groups' points that are moved along an axis this group moves them along
+        # too (either way; a surface field also moves them in depth): a corner raised up must
+        # not lift the lip's middle, which its own FAP moves up or down.
+        along = sorted({translation_faps()[f][0] for f in faps
+                        if translation_faps()[f][0] not in members
+                        and max(abs(np.dot(translation_faps()[f][2], m)) for m in moves) > 0.5})
+        others = [regions[i] for i in along]
         for fap, region, weights in zip(group, group_regions, blend_group(group_regions),
                                         strict=True):
             weights = weights * clear_of(region, others)
@@ -208,11 +216,11 @@ CLEAR_FRACTION = 0.5
 
 
 def clear_of(region, others: Sequence) -> np.ndarray:
-    """Factor per region vertex that is 0 at every other driven point the region reaches.
+    """Factor per region vertex that is 0 at each of ``others``' points the region reaches.
 
-    The FAPs of other groups move other points in other directions (a mouth corner up, the
-    upper lip's middle down): a corner's region reaching the lip's middle would move it too,
-    and an expression, which sends both, would not put either where its values say. The fade
+    Other groups' FAPs move other points along the same axis (a mouth corner up, the upper
+    lip's middle down): a corner's region reaching the lip's middle would move it too, and an
+    expression, which sends both, would not put either where its values say. The fade
     is smooth (``smoothstep`` over :data:`CLEAR_FRACTION` of the distance between the points),
     so the skin around the other point dips gently rather than one vertex staying still.
 
