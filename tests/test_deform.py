@@ -245,7 +245,7 @@ def test_rigid_and_falloff_split_matches_per_vertex_rodrigues() -> None:
     assert any(j.spans for j in deformer.joints) and any(j.kept.size for j in deformer.joints)
     values = rng.normal(0.0, 200.0, (40, 69))
     values[:, [3, 23, 25, 48, 49, 50]] = rng.normal(0.0, 20000.0, (40, 6))
-    values[:, 3] /= 10.0
+    values[:, 3] = np.abs(values[:, 3]) / 10.0  # open_jaw is unidirectional (clamped at 0)
     values[[0, 5, 17], :] = 0.0  # still frames inside moving blocks
     values[[9, 20], 48:51] = 0.0
     moved = deformer.deform(values)

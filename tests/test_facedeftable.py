@@ -17,6 +17,7 @@ from test_regions import (
 )
 
 from autofdp.fapu import FaceFrame
+from autofdp.geometry.components import connected_parts
 from autofdp.resources import fap_table
 from autofdp.rig import rotations
 from autofdp.rig.assemble import animation_data
@@ -78,9 +79,12 @@ def test_fap_moves_its_fdp_exactly_along_table_c1():
         outside = np.setdiff1d(np.arange(len(v)), table.vertices)
         assert len(outside) > 0
         assert (moved[outside] == v[outside]).all()
-        # Inside, each vertex moves along the same direction by its weight.
+        # Inside, each vertex moves along the same direction by at most its region's weight
+        # (the group's FAPs share it out: facedeftable.blend_group), the FDP by exactly 1.
         w = regions[table.fdp].weights
-        np.testing.assert_allclose(np.linalg.norm(table.motion, axis=1), w, atol=1e-12)
+        norm = np.linalg.norm(table.motion, axis=1)
+        assert norm[0] == pytest.approx(1.0) and (norm <= w + 1e-12).all()
+        np.testing.assert_allclose(np.cross(table.motion, direction), 0.0, atol=1e-12)
 
 
 def test_open_jaw_uses_mns_as_table_c1_says():
@@ -146,7 +150,12 @@ def test_ict_eyeballs_head_and_jaw():
         # The eyeball is ICT's eyeball range and contains the pupil; its centre is an eyeball
         # radius (~12 mm = 0.19 ES0, accept 0.1-0.3) behind the pupil.
         assert rig["fdp"][pupil]["vertex"] in ids
-        assert all(21451 <= i < 24591 for i in ids)
+        # Both shells of the ball (ICT: the sclera and a clear outer shell, two parts), not the
+        # skin and not the films along the lids.
+        parts = connected_parts(faces, len(vertices))
+        turned = np.unique(parts[list(ids)])
+        assert len(turned) >= 2 and parts[rig["fdp"]["3.1"]["vertex"]] not in turned
+        assert all(np.isin(np.flatnonzero(np.isin(parts, turned)), list(ids)))
         depth = np.linalg.norm(vertices[rig["fdp"][pupil]["vertex"]] - entry["center"])
         assert 0.1 * es0 < depth < 0.3 * es0
         # Positive yaw turns the pupil towards the face's left (+x of the face frame).
@@ -172,11 +181,15 @@ def test_ict_eyeballs_head_and_jaw():
     height = frame.to_face(vertices)[:, 1]
     assert (w[height < np.percentile(height, 1)] == 0).all()  # the neck's bottom stays
     assert ((w > 0) & (w < 1)).sum() > 100
-    # Jaw: the chin travels MNS0/1024 per unit along its arc; the upper lip stays.
+    # Jaw: at rotations.JAW_REFERENCE_VALUE the chin drops exactly that many MNS0/1024 (Table
+    # C-1's open_jaw is down); the upper lip stays.
     jaw = rots["3"]
-    chin = vertices[rig["fdp"]["2.1"]["vertex"]]
-    arm = np.linalg.norm(chin - jaw["center"])
-    assert jaw["radians_per_unit"] * arm == pytest.approx(rig["fapu"]["MNS0"] / 1024, rel=1e-12)
+    chin = frame.to_face(vertices[rig["fdp"]["2.1"]["vertex"]][None])[0] - \
+        frame.to_face(np.asarray(jaw["center"])[None])[0]
+    angle = jaw["radians_per_unit"] * rotations.JAW_REFERENCE_VALUE
+    drop = chin[2] * np.sin(angle) + chin[1] * (1 - np.cos(angle))
+    assert drop == pytest.approx(rotations.JAW_REFERENCE_VALUE * rig["fapu"]["MNS0"] / 1024,
+                                 rel=1e-3)  # the angle is interpolated on a 1e-4 rad grid
     jw = np.zeros(len(vertices))
     jw[jaw["vertices"]] = jaw["weights"]
     upper = info["sets"]["upper lip"]

@@ -348,8 +348,8 @@ def test_falloff_validates():
 
 def test_default_radius_scales_with_fapu():
     fapu = {"ES0": 2.0, "MW0": 3.0, "IRISD0": 1.0, "ENS0": 1.0, "MNS0": 1.0}
-    assert default_radius("2.2", fapu) == pytest.approx(0.45 * 3.0)  # lips in MW0
-    assert default_radius("4.1", fapu) == pytest.approx(0.35 * 2.0)  # brows in ES0
+    assert default_radius("2.2", fapu) == pytest.approx(0.6 * 3.0)  # lips in MW0
+    assert default_radius("4.1", fapu) == pytest.approx(0.45 * 2.0)  # brows in ES0
     doubled = {k: 2 * v for k, v in fapu.items()}
     for fdp in ("2.1", "3.1", "5.3", "8.4", "9.3"):
         assert default_radius(fdp, doubled) == pytest.approx(2 * default_radius(fdp, fapu))
@@ -481,10 +481,11 @@ def test_animation_data_is_json_ready_and_rebuild_changes_one_fdp():
     new = rebuild_fdp(builder, rig, "3.1", radius=new_radius)
     changed = {k: {kk for kk, vv in new[k].items() if json.dumps(vv) != before[k].get(kk)}
                for k in new}
-    assert changed == {"regions": {"3.1"}, "facedeftables": {"19"}, "rotations": set()}
+    # FAP 19 turns the lid (a rotation entry); no table uses 3.1.
+    assert changed == {"regions": {"3.1"}, "facedeftables": set(), "rotations": {"19"}}
     assert new["regions"]["3.1"]["vertices"][0] == 385
     assert new["regions"]["3.1"]["radius"] == pytest.approx(new_radius, rel=1e-5)
-    assert new["facedeftables"]["19"]["vertices"][0] == 385
+    assert 385 in new["rotations"]["19"]["vertices"]
     # Entry order is kept, so the rest of the file is byte-identical too.
     for key in new:
         assert list(new[key]) == list(rig[key])

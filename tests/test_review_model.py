@@ -23,7 +23,7 @@ from autofdp.io.mesh import FaceMesh, load_mesh
 from autofdp.io.rigfile import dumps_rig, read_rig
 from autofdp.resources import fdp_points, read_table
 from autofdp.review.model import LOW_CONFIDENCE, ReviewModel, fdp_sort_key
-from autofdp.rig.facedeftable import faps_of
+from autofdp.rig.facedeftable import faps_of, groups_of, translation_faps
 from autofdp.workflow import keep_manual_fdps
 
 FIXTURE = Path(__file__).resolve().parents[1] / "autofdp" / "data" / "demo" / "astronaut_face.obj"
@@ -157,9 +157,19 @@ def test_session_of_edits_undo_redo_save_reload(opened):
         assert _entry_json(after["fdp"], fdp) == _entry_json(original["fdp"], fdp), fdp
     for fdp in set(original["regions"]) - {"2.2", "8.3"}:
         assert _entry_json(after["regions"], fdp) == _entry_json(original["regions"], fdp), fdp
-    for fap in set(original["facedeftables"]) - changed_tables:
+    # The tables around the edited points may change too: the FAPs sharing a group with theirs
+    # (their weights are shared out) and the fields that reach an edited point (they clear
+    # it). Every other table is byte-identical.
+    edited = {original["fdp"][f]["vertex"] for f in ("2.2", "8.3")} | \
+        {after["fdp"][f]["vertex"] for f in ("2.2", "8.3")}
+    groups = {g_fap for g in groups_of(translation_faps()) for g_fap in g
+              if {int(f) for f in changed_tables} & set(g)}
+    around = {fap for fap, t in original["facedeftables"].items()
+              if int(fap) in groups or edited & set(t["vertices"])}
+    for fap in set(original["facedeftables"]) - changed_tables - around:
         assert (_entry_json(after["facedeftables"], fap)
                 == _entry_json(original["facedeftables"], fap)), fap
+    assert set(original["facedeftables"]) - changed_tables - around  # not vacuous
     for key in ("format", "version", "generator", "mesh", "frame", "fapu"):
         assert json.dumps(after[key]) == json.dumps(original[key])
     assert after["fdp"]["8.3"] == original["fdp"]["8.3"]  # a radius edit leaves the point alone

@@ -6,6 +6,7 @@
 
 from __future__ import annotations
 
+import json
 from collections.abc import Callable, Mapping
 
 import numpy as np
@@ -139,7 +140,7 @@ def jaw_carries(tables: dict, rots: Mapping, frame) -> None:
     if jaw is None:
         return
     ids = np.asarray(jaw["vertices"], np.int64)
-    weights = np.asarray(jaw["weights"], float)
+    weights = np.round(np.asarray(jaw["weights"], float), 6)  # as the rig stores them
     for fap in JAW_TRANSLATIONS:
         if fap not in tables:
             continue
@@ -217,31 +218,60 @@ def animation_data(vertices: np.ndarray, faces: np.ndarray, rig: Mapping, *,
     regions = builder.build_all(progress)
     rots = rotations.build_rotations(builder.vertices, builder.solver.faces, rig, regions,
                                      jaw=jaw, builder=builder)
-    # A FAP played as a rotation (the jaw, the lids) has no FaceDefTable.
-    exclude = {int(k) for k in rots if k != "notes"}
-    tables = facedeftable.build_tables(regions, rig, exclude=exclude,
-                                       normals=builder.normals)
-    jaw_carries(tables, rots, builder.frame)
-    parts, skin = attached_parts(builder, rots)
-    carry_attached_parts(tables, rots, parts, skin)
     scale = float(rig["fapu"]["ES0"])
+    entries = {k: region_entry(r, scale) for k, r in regions.items()}
+    # The tables are made from the regions as the rig stores them (rounded), as rebuild_fdp
+    # makes them again: a table nothing changed comes out byte-identical.
+    stored = {k: stored_region(k, e) for k, e in entries.items()}
+    carried = carry_parts(builder, rots)
+    carried(None, rots)
+    tables = make_tables(builder, rig, stored, rots, carried)
     notes = rots.pop("notes", {})
     notes.update(builder.notes)
     return {
         "motion_model": MOTION_MODEL,
-        "regions": {k: region_entry(r, scale) for k, r in regions.items()},
+        "regions": entries,
         "facedeftables": {str(k): table_entry(t) for k, t in sorted(tables.items())},
         "rotations": rotations_entry(rots, scale),
         "animation_notes": dict(notes),
     }
 
 
+def carry_parts(builder: RegionBuilder, rots: Mapping):
+    """``carry(tables, rotations)``: gives the parts riding on the skin their skin's motion.
+
+    The attached parts are found once (:func:`attached_parts`, from the eyeball and jaw
+    rotations); the function it returns applies them to freshly built tables or rotations.
+    """
+    parts, skin = attached_parts(builder, rots)
+
+    def carry(tables: Mapping | None, fresh_rotations: Mapping | None) -> None:
+        carry_attached_parts(tables or {}, fresh_rotations or {}, parts, skin)
+
+    return carry
+
+
+def make_tables(builder: RegionBuilder, rig: Mapping, regions: Mapping, rots: Mapping,
+                carry) -> dict[int, facedeftable.FaceDefTable]:
+    """Every FaceDefTable from the (stored) regions: blended, the jaw's bone, carried parts.
+
+    A FAP played as a rotation (the jaw, the lids) has no table.
+    """
+    exclude = {int(k) for k in rots if k != "notes"}
+    tables = facedeftable.build_tables(regions, rig, exclude=exclude, normals=builder.normals)
+    jaw_carries(tables, rots, builder.frame)
+    carry(tables, None)
+    return tables
+
+
 def rebuild_fdp(builder: RegionBuilder, rig: Mapping, fdp_id: str,
                 radius: float | None = None) -> dict:
-    """Rebuild one FDP's region and the tables and rotations of the FAPs it drives.
+    """Rebuild one FDP's region, the rotations it drives and the tables around it.
 
     The FDP's vertex is read from ``rig["fdp"]`` (it may have moved since the builder was made);
-    the builder's barriers (cut lines) are kept, so every other entry stays exactly as it was.
+    the builder's barriers (cut lines) are kept. Every table is made again from the stored
+    regions: those of the FDP's own FAPs, of the FAPs sharing its group and of the fields that
+    clear it change; the rest come out byte-identical and are kept as the rig's own objects.
 
     Parameters
     ----------
@@ -277,26 +307,25 @@ def rebuild_fdp(builder: RegionBuilder, rig: Mapping, fdp_id: str,
     regions[fdp_id] = region_entry(region, scale)
     # FAP 3 is a rotation entry when the rig was built with the jaw hinge; so are the lids.
     jaw = "rotation" if "3" in rots else "translation"
-    exclude = {int(k) for k in rots if k != "notes"}
-    # The FAPs that move the same way share their weights out (facedeftable.blend_group): the
-    # whole group of each of the FDP's FAPs is made again, from the rig's other regions.
-    own = set(facedeftable.faps_of(fdp_id))
-    group = {f for g in facedeftable.groups_of(facedeftable.translation_faps())
-             if own & set(g) for f in g}
-    others = {facedeftable.translation_faps()[f][0] for f in group} - {fdp_id}
-    group_regions = {fdp: stored_region(fdp, regions[fdp]) for fdp in others if fdp in regions}
-    group_regions[fdp_id] = region
-    new_tables = facedeftable.build_tables(group_regions, rig, exclude=exclude,
-                                           normals=builder.normals)
-    for fap in sorted(group):
-        if fap in new_tables:
-            tables[str(fap)] = table_entry(new_tables[fap])
-        elif fap in own:
-            tables.pop(str(fap), None)
+    # Every table again, from the rig's other regions as stored: the FAPs that move the same
+    # way share their weights out, and a field clears the points moved along its axis, so an
+    # FDP that moves changes the tables around it; the others come out byte-identical.
+    stored = {fdp: stored_region(fdp, entry) for fdp, entry in regions.items() if fdp != fdp_id}
+    stored[fdp_id] = stored_region(fdp_id, regions[fdp_id])
+    carry = carry_parts(builder, rots)
+    new_tables = make_tables(builder, rig, stored, rots, carry)
+    for fap in list(tables):
+        if int(fap) not in new_tables:
+            tables.pop(fap)
+    for fap, table in new_tables.items():
+        entry = table_entry(table)
+        if json.dumps(entry) != json.dumps(tables.get(str(fap))):
+            tables[str(fap)] = entry
     driven = [str(f) for f in rotations.rotation_faps_of(fdp_id)]
     if driven:
         full = rotations.build_rotations(builder.vertices, builder.solver.faces, rig,
                                          {fdp_id: region}, jaw=jaw, builder=builder)
+        carry(None, {k: v for k, v in full.items() if k in driven})
         fresh = rotations_entry(full, scale)
         for key in driven:
             if key in fresh:

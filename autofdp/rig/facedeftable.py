@@ -319,6 +319,8 @@ def blend_group(regions: Sequence) -> list[np.ndarray]:
     share = np.divide(share, total, out=np.zeros_like(share), where=total > 0)
     envelope = 1.0 - np.prod(1.0 - np.clip(phi, 0.0, 1.0), axis=0)
     blended = share * envelope
+    # Two of the group's points on one vertex are one point: each FAP moves it fully.
+    blended[:, owned] = at_fdp[:, owned].astype(float)
     return [blended[k, np.searchsorted(ids, r.vertices)] for k, r in enumerate(regions)]
 
 

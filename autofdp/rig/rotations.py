@@ -308,7 +308,9 @@ def jaw_rotation(builder: RegionBuilder, rig: Mapping, labels: np.ndarray,
         below = -below
     rel = builder.face_coords[:, 1:] - np.array([height, depth])
     signed = rel @ below
-    w = smoothstep((signed + 0.5 * JAW_BLEND * es0) / (JAW_BLEND * es0))
+    # 1 from the plane down (the lower lip at the mouth line moves fully; the lip cut keeps
+    # the upper lip out), fading above it over JAW_BLEND: the cheeks stretch.
+    w = smoothstep((signed + JAW_BLEND * es0) / (JAW_BLEND * es0))
     w *= smoothstep(rel[:, 1] / (JAW_BLEND * es0))  # the jaw is in front of its hinge
     # Below the lip cut only, with a fade near the mouth corners as wide as JAW_CORNER_BLEND:
     # the barrier's own narrow band would tear the corners when the jaw turns.
