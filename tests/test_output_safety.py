@@ -197,7 +197,10 @@ def test_a_signal_during_animate_removes_every_temporary_file(work, signum):
         [sys.executable, "-m", "autofdp", *_animate(work, "-o", str(work / "v.mp4"),
                                                     "--frames-dir", str(work / "frames"),
                                                     "--glb", str(work / "v.glb"), quiet=False)],
-        stderr=subprocess.PIPE, text=True)
+        stderr=subprocess.PIPE, text=True,
+        # As from a terminal: a non-interactive shell's background jobs start with SIGINT
+        # ignored (POSIX), and an ignored signal stays ignored.
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     # Wait until frames are being rendered (a progress line), then stop it.
     deadline = time.monotonic() + 120
     seen = []
@@ -216,3 +219,19 @@ def test_a_signal_during_animate_removes_every_temporary_file(work, signum):
     assert "no partial output left" in last[0]
     assert _snapshot(work) == before
     assert sorted(p.name for p in work.iterdir()) == sorted(before), "a temporary file is left"
+
+
+def test_a_signal_the_parent_ignores_stays_ignored(work):
+    # nohup: SIGHUP is ignored on purpose, and the run must go on to the end.
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "autofdp", *_animate(work, "-o", str(work / "v.mp4"),
+                                                    "--size", "64x48", quiet=False)],
+        stderr=subprocess.PIPE, text=True,
+        preexec_fn=lambda: signal.signal(signal.SIGHUP, signal.SIG_IGN))
+    for line in proc.stderr:
+        if "frames 1" in line:
+            break
+    proc.send_signal(signal.SIGHUP)
+    rest = proc.stderr.read()
+    assert proc.wait(timeout=120) == 0, rest
+    assert (work / "v.mp4").is_file() and (work / "v.png").is_file()
