@@ -189,7 +189,7 @@ def test_ict_eyeballs_head_and_jaw():
     angle = jaw["radians_per_unit"] * rotations.JAW_REFERENCE_VALUE
     drop = chin[2] * np.sin(angle) + chin[1] * (1 - np.cos(angle))
     assert drop == pytest.approx(rotations.JAW_REFERENCE_VALUE * rig["fapu"]["MNS0"] / 1024,
-                                 rel=1e-3)  # the angle is interpolated on a 1e-4 rad grid
+                                 rel=1e-9)  # solved in closed form: float64 round-off only
     jw = np.zeros(len(vertices))
     jw[jaw["vertices"]] = jaw["weights"]
     upper = info["sets"]["upper lip"]

@@ -122,16 +122,20 @@ def test_blend_group_is_exact_at_each_fdp_and_a_partition_between():
 
 
 def test_a_field_keeps_the_table_component_exactly():
-    axis = np.array([1.0, 0.0, 0.0])
-    normals = np.array([[0.6, 0.0, 0.8], [0.0, 0.0, 1.0], [1.0, 0.0, 0.0], [0.0, 0.0, 0.0]])
+    axis, depth = np.array([1.0, 0.0, 0.0]), np.array([0.0, 0.0, 1.0])
+    normals = np.array([[0.6, 0.0, 0.8], [0.0, 0.0, 1.0], [1.0, 0.0, 0.0], [0.0, 0.0, 0.0],
+                        [0.6, 0.48, 0.64]])
     for field in ("tangent", "normal"):
-        d = field_directions(axis, normals, field)
+        d = field_directions(axis, normals, field, depth)
         assert np.allclose(d @ axis, 1.0)
-    tangent = field_directions(axis, normals, "tangent")
+        assert np.allclose(d[:, 1], 0.0)  # never up or down: only depth is added
+    tangent = field_directions(axis, normals, "tangent", depth)
     assert np.allclose(tangent[0], [1.0, 0.0, -0.75])  # along the surface, kept at x = 1
-    assert np.allclose(field_directions(axis, normals, "normal")[0], [1.0, 0.0, 4 / 3])
+    assert np.allclose(field_directions(axis, normals, "normal", depth)[0], [1.0, 0.0, 4 / 3])
     # The normal field of a surface edge-on to x (normal along z) falls back to x itself.
-    assert np.allclose(field_directions(axis, normals, "normal")[1], axis)
+    assert np.allclose(field_directions(axis, normals, "normal", depth)[1], axis)
+    # A FAP along the depth itself (a lip push) gains nothing.
+    assert np.allclose(field_directions(depth, normals, "normal", depth), depth)
 
 
 def test_unidirectional_faps_do_not_move_below_zero():

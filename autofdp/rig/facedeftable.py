@@ -21,6 +21,7 @@ import numpy as np
 
 from autofdp.fapu import FaceFrame
 from autofdp.resources import fap_table, read_table
+from autofdp.rig.falloff import smoothstep
 
 logger = logging.getLogger(__name__)
 
@@ -75,13 +76,13 @@ def motion_fields() -> dict[int, str]:
     return {int(row["fap"]): row["field"] for row in read_table("motion_fields.csv")}
 
 
-#: A per-vertex direction whose component along the table's is below this (the surface turned
-#: nearly edge-on to the FAP's motion) falls back to the table's direction.
-MIN_ALONG = 0.5
+#: A surface that would turn the FAP's motion by more than this (degrees) out of Table C-1's
+#: direction is too steep to follow: the direction stays the table's.
+MAX_TURN = 60.0
 
 
 def field_directions(axis: np.ndarray, normals: np.ndarray, field: str,
-                     depth: np.ndarray | None = None) -> np.ndarray:
+                     depth: np.ndarray) -> np.ndarray:
     """Motion directions of a FAP that follow the surface, scaled to move ``axis`` by exactly 1.
 
     Parameters
@@ -92,41 +93,31 @@ def field_directions(axis: np.ndarray, normals: np.ndarray, field: str,
         Unit surface normals (zero where unknown).
     field : str
         ``"tangent"`` (along the surface) or ``"normal"`` (along the normal).
-    depth : (3,) float, optional
-        The face's z (out of the face), mesh coordinates. When given, the direction only gains
-        a component along it: the FAP's own axis stays exact and the face's third axis is left
-        alone (a corner stretched out also goes back around the teeth, not up or down). Without
-        it, the plain projection.
+    depth : (3,) float
+        The face's z (out of the face), unit, mesh coordinates. The direction only gains a
+        component along it: the FAP's own axis stays exact and the face's third axis is left
+        alone (a corner stretched out also goes back around the teeth, not up or down).
 
     Returns
     -------
     (k, 3) float64
-        ``d_i`` with ``d_i . axis == 1``. Where the surface is turned more than 60 degrees from
-        what the field needs, ``axis`` itself.
+        ``axis + c_i * depth``: tangent to the surface (``tangent``) or within the axis-depth
+        plane along the normal (``normal``); ``axis`` itself where that would turn it by more
+        than :data:`MAX_TURN`, or when ``axis`` is the depth.
     """
-    normals = np.asarray(normals, float)
-    out = np.tile(axis, (len(normals), 1))
-    if depth is not None and abs(float(axis @ depth)) < 0.5:
-        n_axis, n_depth = normals @ axis, normals @ np.asarray(depth, float)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            # tangent: axis + c z with (axis + c z) . n = 0; normal: n within the axis-z plane.
-            c = -n_axis / n_depth if field == "tangent" else n_depth / n_axis
-        if field not in ("tangent", "normal"):
-            raise ValueError(f"field must be 'tangent' or 'normal', got {field!r}")
-        ok = np.isfinite(c) & (np.abs(c) <= np.tan(np.radians(60.0)))
-        out[ok] = axis + c[ok, None] * np.asarray(depth, float)
-        return out
-    if field == "tangent":
-        d = axis[None, :] - (normals @ axis)[:, None] * normals
-    elif field == "normal":
-        d = normals * np.sign(normals @ axis)[:, None]
-    else:
+    if field not in ("tangent", "normal"):
         raise ValueError(f"field must be 'tangent' or 'normal', got {field!r}")
-    length = np.linalg.norm(d, axis=1, keepdims=True)
-    d = np.divide(d, length, out=np.zeros_like(d), where=length > 0)
-    along = d @ axis
-    ok = along >= MIN_ALONG
-    out[ok] = d[ok] / along[ok, None]
+    normals = np.asarray(normals, float)
+    depth = np.asarray(depth, float)
+    out = np.tile(axis, (len(normals), 1))
+    if abs(float(axis @ depth)) >= 0.5:
+        return out
+    n_axis, n_depth = normals @ axis, normals @ depth
+    with np.errstate(divide="ignore", invalid="ignore"):
+        # tangent: (axis + c depth) . n = 0; normal: n projected into the axis-depth plane.
+        c = -n_axis / n_depth if field == "tangent" else n_depth / n_axis
+    ok = np.isfinite(c) & (np.abs(c) <= np.tan(np.radians(MAX_TURN)))
+    out[ok] = axis + c[ok, None] * depth
     return out
 
 
@@ -238,33 +229,25 @@ def clear_of(region, others: Sequence) -> np.ndarray:
         In [0, 1], 1 at the region's own FDP.
     """
     ids = np.asarray(region.vertices, np.int64)
+    order = np.argsort(ids)
+    sorted_ids = ids[order]
+
+    def index_of(vertices: np.ndarray) -> np.ndarray:
+        """Position of each vertex in the region, -1 where it is not in it."""
+        at = np.minimum(np.searchsorted(sorted_ids, vertices), len(ids) - 1)
+        return np.where(sorted_ids[at] == vertices, order[at], -1)
+
     factor = np.ones(len(ids))
-    row = np.full(int(ids.max()) + 1, -1)
-    row[ids] = np.arange(len(ids))
     for other in others:
-        if int(other.vertex) == int(region.vertex):
-            continue
-        o_ids = np.asarray(other.vertices, np.int64)
-        o_ids_in = o_ids < len(row)
-        at = np.full(len(o_ids), -1)
-        at[o_ids_in] = row[o_ids[o_ids_in]]
-        where = at >= 0
-        if not where.any() or int(other.vertex) >= len(row) or row[int(other.vertex)] < 0:
-            continue  # the other point is outside this region
-        apart = float(region.distances[row[int(other.vertex)]])
-        if not apart > 0:
-            continue  # the same point (welded copies): nothing to keep apart
-        reach = CLEAR_FRACTION * apart
-        d = np.asarray(other.distances, float)[where]
-        factor[at[where]] *= smoothstep_unit(d / reach)
+        point = int(index_of(np.array([int(other.vertex)]))[0])
+        if point < 0 or not region.distances[point] > 0:
+            continue  # outside this region, or this region's own point (welded copies)
+        at = index_of(np.asarray(other.vertices, np.int64))
+        inside = at >= 0
+        reach = CLEAR_FRACTION * float(region.distances[point])
+        factor[at[inside]] *= smoothstep(np.asarray(other.distances, float)[inside] / reach)
     factor[0] = 1.0
     return factor
-
-
-def smoothstep_unit(t: np.ndarray) -> np.ndarray:
-    """``3t^2 - 2t^3`` of ``t`` clipped to [0, 1]."""
-    t = np.clip(t, 0.0, 1.0)
-    return t * t * (3.0 - 2.0 * t)
 
 
 #: Exponent of the inverse-distance (Shepard) share between the FDPs of one group.

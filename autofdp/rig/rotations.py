@@ -246,13 +246,12 @@ def _jaw_rate(chin: np.ndarray, mns0: float) -> float:
     """
     y, z = float(chin[1]), float(chin[2])
     target = JAW_REFERENCE_VALUE * mns0 / 1024.0
-    angles = np.linspace(0.0, 1.2, 12001)
-    drop = z * np.sin(angles) + y * (1.0 - np.cos(angles))
-    rising = int(np.argmax(np.diff(drop) <= 0)) if np.any(np.diff(drop) <= 0) else len(drop) - 1
-    if rising < 1 or target > drop[rising]:
+    # z sin a - y cos a = rho sin(a - psi), so the drop is target at a = psi + asin(...).
+    rho, psi = float(np.hypot(y, z)), float(np.arctan2(y, z))
+    reach = (target - y) / rho
+    if not -1.0 <= reach <= 1.0:
         return target / z / JAW_REFERENCE_VALUE  # cannot drop that far: the small-angle rate
-    angle = float(np.interp(target, drop[:rising + 1], angles[:rising + 1]))
-    return angle / JAW_REFERENCE_VALUE
+    return (psi + float(np.arcsin(reach))) / JAW_REFERENCE_VALUE
 
 
 def jaw_rotation(builder: RegionBuilder, rig: Mapping, labels: np.ndarray,
@@ -439,8 +438,7 @@ def lid_rotations(builder: RegionBuilder, rig: Mapping, eyeball_centers: Mapping
 
 
 def build_rotations(vertices: np.ndarray, faces: np.ndarray, rig: Mapping, regions: Mapping, *,
-                    jaw: str = DEFAULT_JAW, builder: RegionBuilder | None = None,
-                    lids: bool = True) -> dict:
+                    jaw: str = DEFAULT_JAW, builder: RegionBuilder | None = None) -> dict:
     """Rotation entries of the eyeballs, the head and (``jaw="rotation"``) the jaw.
 
     Parameters
@@ -500,10 +498,9 @@ def build_rotations(vertices: np.ndarray, faces: np.ndarray, rig: Mapping, regio
         if len(found) == 2:
             del notes[key]
 
-    if lids:
-        lid_entries, lid_notes = lid_rotations(builder, rig, centers, regions)
-        out.update(lid_entries)
-        notes["lids"] = "; ".join(lid_notes)
+    lid_entries, lid_notes = lid_rotations(builder, rig, centers, regions)
+    out.update(lid_entries)
+    notes["lids"] = "; ".join(lid_notes)
 
     if "7.1" in fdp:
         pivot = v[builder.fdp_vertex("7.1")]
