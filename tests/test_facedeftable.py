@@ -194,7 +194,9 @@ def test_ict_eyeballs_head_and_jaw():
     jw[jaw["vertices"]] = jaw["weights"]
     upper = info["sets"]["upper lip"]
     lower = info["sets"]["lower lip"]
-    assert (jw[upper] == 0).all()
+    # The upper lip stays; only next to the corners, which stretch between the jaws, does it
+    # take a trace of the turn (5 %: a tenth of the corners' own half).
+    assert np.median(jw[upper]) == 0 and jw[upper].max() < 0.05
     assert np.median(jw[lower]) > 0.9
 
 

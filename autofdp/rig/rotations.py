@@ -31,9 +31,10 @@ import numpy as np
 from scipy.sparse import csgraph
 
 from autofdp.fapu import AU, FaceFrame
+from autofdp.geometry.harmonic import harmonic_fill
 from autofdp.resources import fap_table
 from autofdp.rig.falloff import falloff_weights, smoothstep
-from autofdp.rig.regions import RegionBuilder
+from autofdp.rig.regions import Barrier, RegionBuilder
 
 logger = logging.getLogger(__name__)
 
@@ -58,11 +59,8 @@ HINGE_ESTIMATE = (0.0, -0.45, -1.0)
 #: Where the ears are labelled, the hinge goes this fraction of the way from the mouth's height
 #: up to the ear canal's (between the ears' contact points with the face).
 HINGE_TOWARD_CONDYLES = 0.5
-#: Width (ES0) of the jaw's fade across the plane from its hinge to the mouth corners.
-JAW_BLEND = 0.35
-#: Width of the jaw's fade from the lower lip into the upper lip around the mouth corners, MW0.
-JAW_CORNER_BLEND = 0.3
-
+#: Half-width (ES0) of the jaw's fade across the plane from its hinge to the mouth corners.
+JAW_BLEND = 0.5
 
 #: A part is another shell of an eyeball when its sphere's centre is within this fraction of the
 #: ball's radius of the ball's, its radius within this ratio of the ball's, and it has a vertex
@@ -254,6 +252,62 @@ def _jaw_rate(chin: np.ndarray, mns0: float) -> float:
     return (psi + float(np.arcsin(reach))) / JAW_REFERENCE_VALUE
 
 
+#: How far from the lips (MW0, geodesic) the jaw's weight is the harmonic fill between the lips.
+MOUTH_REACH = 0.5
+#: The upper lip's height, MW0 (lips about 8-10 mm high, MW0 about 50 mm).
+UPPER_LIP_HEIGHT = 0.2
+
+
+def jaw_around_mouth(builder: RegionBuilder, lips: Barrier, plane_weights: np.ndarray
+                     ) -> np.ndarray:
+    """The jaw's weight around the mouth: 1 on the lower lip, 0 on the upper, smooth between.
+
+    Within :data:`MOUTH_REACH` of the lips the weight is the harmonic fill
+    (:func:`autofdp.geometry.harmonic.harmonic_fill`, on the graph cut between the lips) of 1
+    on the lower lip's edge, 0 on the upper lip's and the mandible's plane weights beyond: the
+    lower lip and the chin under it turn fully, each mouth corner and the cheek beside it take
+    about half (they stretch between the jaws, no crease), the upper lip stays.
+
+    Parameters
+    ----------
+    builder : RegionBuilder
+    lips : Barrier
+        The lip barrier.
+    plane_weights : (n,) float
+        The mandible's weights away from the mouth, file order.
+
+    Returns
+    -------
+    (n,) float64
+    """
+    solver = builder.cut_solver
+    rep = solver.rep
+    values = np.asarray(plane_weights, np.float64)[rep].copy()
+    near = np.minimum(lips.upper_distance, lips.lower_distance) < \
+        MOUTH_REACH * builder.fapu["MW0"]
+    # The lower side of the cut between the corners only: past them (the cut's extension)
+    # the skin is free to stretch.
+    between = lips.cut_edges[np.isin(lips.cut_edges[:, 0], lips.path), 1]
+    lower = np.unique(rep[np.concatenate([between, lips.lower_path,
+                                          [builder.skin_vertex(i) for i in lips.lower]]
+                                         ).astype(np.int64)])
+    upper = np.unique(rep[np.concatenate([lips.path, [builder.skin_vertex(i)
+                                                      for i in lips.upper]]).astype(np.int64)])
+    # The upper lip itself (nearer its own edge than the lower lip's, within UPPER_LIP_HEIGHT
+    # of it, between the corners) stays: the mouth opens from corner to corner.
+    face_x = builder.face_coords[:, 0]
+    inside = (face_x > face_x[lips.path].min()) & (face_x < face_x[lips.path].max())
+    lip = inside & (lips.upper_distance < lips.lower_distance) & \
+        (lips.upper_distance < UPPER_LIP_HEIGHT * builder.fapu["MW0"])
+    upper = np.setdiff1d(np.union1d(upper, rep[np.flatnonzero(lip)]), lower)
+    free = near & (builder.labels == builder.skin) & (np.arange(len(rep)) == rep)
+    free[lower] = False
+    free[upper] = False
+    values[lower] = 1.0
+    values[upper] = 0.0
+    return np.clip(harmonic_fill(solver.graph, values, free)[rep], 0.0, 1.0)
+
+
 def jaw_rotation(builder: RegionBuilder, rig: Mapping, labels: np.ndarray,
                  head_w: np.ndarray) -> tuple[dict | None, str]:
     """FAP 3 as a rotation about the jaw hinge; ``(entry or None, note)``."""
@@ -307,18 +361,14 @@ def jaw_rotation(builder: RegionBuilder, rig: Mapping, labels: np.ndarray,
         below = -below
     rel = builder.face_coords[:, 1:] - np.array([height, depth])
     signed = rel @ below
-    # 1 from the plane down (the lower lip at the mouth line moves fully; the lip cut keeps
-    # the upper lip out), fading above it over JAW_BLEND: the cheeks stretch.
-    w = smoothstep((signed + JAW_BLEND * es0) / (JAW_BLEND * es0))
+    # A half on the plane, fading to 1 below it and 0 above it over JAW_BLEND each way: the
+    # cheeks beside the mouth stretch between the jaws.
+    w = smoothstep((signed + JAW_BLEND * es0) / (2.0 * JAW_BLEND * es0))
     w *= smoothstep(rel[:, 1] / (JAW_BLEND * es0))  # the jaw is in front of its hinge
-    # Below the lip cut only, with a fade near the mouth corners as wide as JAW_CORNER_BLEND:
-    # the barrier's own narrow band would tear the corners when the jaw turns.
+    # Around the mouth: the lower lip turns, the upper stays, the corners stretch between.
     for barrier in builder.barriers:
         if barrier.name == "lips":
-            with np.errstate(invalid="ignore"):
-                side = (barrier.upper_distance - barrier.lower_distance) / \
-                    (JAW_CORNER_BLEND * builder.fapu["MW0"])
-            w *= np.nan_to_num(smoothstep(side), nan=0.0, posinf=1.0)
+            w = jaw_around_mouth(builder, barrier, w)
     w *= head_w
     # Lower teeth, gums and tongue: separate components below the mouth line, behind the lips.
     mouth = [builder.fdp_vertex(i) for i in ("8.3", "8.4", "2.4", "2.5") if i in fdp]
