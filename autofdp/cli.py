@@ -127,11 +127,36 @@ def _size(text: str) -> tuple[int, int]:
 
 
 def fap_info_command(args: argparse.Namespace) -> int:
-    """``autofdp fap-info``: describe a FAP file."""
+    """``autofdp fap-info``: describe a FAP file or a Live Link Face CSV."""
     from autofdp.animate.fapfile import fap_info, format_info, read_fap
+    from autofdp.animate.livelink import is_live_link, read_live_link, take_info
 
-    info = fap_info(read_fap(args.fap))
-    print(json.dumps(info) if args.json else format_info(info))
+    if is_live_link(args.fap):
+        info, text = take_info(read_live_link(args.fap))
+    else:
+        info = fap_info(read_fap(args.fap))
+        text = format_info(info)
+    print(json.dumps(info) if args.json else text)
+    return 0
+
+
+def export_command(args: argparse.Namespace) -> int:
+    """``autofdp export``: the rig's ARKit / viseme / FAP targets as a GLB or OBJs."""
+    from autofdp.animate.targets import parse_sets
+    from autofdp.workflow import export_to_files
+
+    export_to_files(Path(args.mesh), Path(args.rig), args.output,
+                    sets=parse_sets(args.targets), texture=args.texture,
+                    report=Reporter(args.quiet))
+    return 0
+
+
+def convert_command(args: argparse.Namespace) -> int:
+    """``autofdp convert``: Live Link Face CSV <-> .fap."""
+    from autofdp.workflow import convert_file
+
+    convert_file(Path(args.input), Path(args.output), unmasked=args.unmasked,
+                 report=Reporter(args.quiet))
     return 0
 
 
@@ -188,7 +213,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("animate", parents=[common], help="play a FAP file on a labelled mesh")
     p.add_argument("mesh")
     p.add_argument("rig")
-    p.add_argument("fap", help="MPEG-4 .fap text file")
+    p.add_argument("fap", help="MPEG-4 .fap text file, or a Live Link Face CSV take")
     p.add_argument("-o", "--output", help="MP4 video to write (H.264)")
     p.add_argument("--glb", help="GLB with one morph target per FAP and the animation")
     p.add_argument("--obj-dir", help="folder for an OBJ sequence")
@@ -203,7 +228,29 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("-q", "--quiet", action="store_true")
     p.set_defaults(func=animate_command)
 
-    p = sub.add_parser("fap-info", parents=[common], help="describe a FAP file")
+    p = sub.add_parser("export", parents=[common],
+                       help="write ARKit / Oculus viseme / FAP blend-shape targets")
+    p.add_argument("mesh")
+    p.add_argument("rig")
+    p.add_argument("-o", "--output", required=True,
+                   help="GLB to write, or a folder (ending in /) for one OBJ per target")
+    p.add_argument("--targets", default="arkit,visemes",
+                   help="comma-separated sets: arkit, visemes, faps (default arkit,visemes)")
+    _add_mesh_options(p)
+    p.add_argument("-q", "--quiet", action="store_true")
+    p.set_defaults(func=export_command)
+
+    p = sub.add_parser("convert", parents=[common],
+                       help="Live Link Face CSV -> .fap, or .fap -> Live Link Face CSV")
+    p.add_argument("input", help="a Live Link Face CSV (by its header) or a .fap file")
+    p.add_argument("-o", "--output", required=True, help="the .fap or .csv to write")
+    p.add_argument("--unmasked", choices=("hold", "zero"), default="hold",
+                   help="FAP input: value of a FAP a frame does not transmit (default hold)")
+    p.add_argument("-q", "--quiet", action="store_true")
+    p.set_defaults(func=convert_command)
+
+    p = sub.add_parser("fap-info", parents=[common],
+                       help="describe a FAP file or a Live Link Face CSV")
     p.add_argument("fap")
     p.add_argument("--json", action="store_true", help="print JSON")
     p.set_defaults(func=fap_info_command)

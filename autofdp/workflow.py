@@ -6,6 +6,7 @@ output is written only after everything it depends on has succeeded.
 
 from __future__ import annotations
 
+import os
 from collections.abc import Callable
 from pathlib import Path
 
@@ -134,7 +135,6 @@ def animate_to_files(mesh_path: Path, rig_path: Path, fap_path: Path, *, report:
                      unmasked: str = "hold", texture: str | None = None, **outputs) -> dict:
     """Play ``fap_path`` on the labelled mesh and write the requested outputs."""
     from autofdp.animate.animation import animate
-    from autofdp.animate.fapfile import read_fap
     from autofdp.animate.video import check_wav
 
     if not any(outputs.get(k) for k in ("video", "glb", "obj_dir", "frames_dir", "sheet", "play")):
@@ -158,13 +158,87 @@ def animate_to_files(mesh_path: Path, rig_path: Path, fap_path: Path, *, report:
     )
     if outputs.get("wav") is not None:
         check_wav(outputs["wav"])  # before the rig and the mesh are even read
-    stream = read_fap(fap_path, unmasked=unmasked)
+    stream = read_stream(fap_path, unmasked=unmasked)
     mesh, rig = load_mesh_and_rig(mesh_path, rig_path, texture)
     report(f"{fap_path.name}: {stream.n_frames} frames at {stream.fps:g} fps")
     result = animate(mesh, rig, stream, progress=_counter(report, "frames"), **outputs)
     for written in result.get("paths", {}).values():
         report(f"wrote {written}")
     return result
+
+
+def read_stream(path: Path, unmasked: str = "hold"):
+    """A ``.fap`` file, or a Live Link Face CSV (recognised by its header) as a FAP stream."""
+    from autofdp.animate.fapfile import read_fap
+    from autofdp.animate.livelink import is_live_link, read_live_link, take_to_stream
+
+    if is_live_link(path):
+        return take_to_stream(read_live_link(path), name=Path(path).stem)
+    return read_fap(path, unmasked=unmasked)
+
+
+def export_to_files(mesh_path: Path, rig_path: Path, output: str | os.PathLike[str], *,
+                    sets: tuple[str, ...] = ("arkit", "visemes"), texture: str | None = None,
+                    report: Report = _quiet) -> list[str]:
+    """Write the rig's blend-shape targets as a GLB (``.glb``) or one OBJ each (a folder).
+
+    ``output`` is a folder when it ends in a slash or is one already; otherwise it must end in
+    ``.glb``. Returns the target names.
+    """
+    from autofdp.animate.gltf import build_target_glb
+    from autofdp.animate.targets import build_targets, write_obj_targets
+
+    folder = str(output).endswith(("/", os.sep)) or Path(output).is_dir()
+    output = Path(output)
+    check_output_paths({"-o": ("folder" if folder else "glb", output)},
+                       {**mesh_inputs(mesh_path, texture), "rig": rig_path})
+    mesh, rig = load_mesh_and_rig(mesh_path, rig_path, texture)
+    targets = build_targets(mesh.vertices, rig, sets)
+    report(f"{len(targets.names)} targets ({', '.join(sets)})")
+    with StagedOutputs() as staged:
+        if folder:
+            stage = staged.path(output)
+            stage.mkdir()
+            write_obj_targets(stage, mesh, mesh.vertices, targets)
+        else:
+            data = build_target_glb(mesh, targets.names, targets.displacements,
+                                    name=output.stem)
+            staged.path(output).write_bytes(data)
+    report(f"wrote {output}")
+    return targets.names
+
+
+def convert_file(source: Path, output: Path, *, unmasked: str = "hold",
+                 report: Report = _quiet) -> None:
+    """Live Link Face CSV -> ``.fap``, or ``.fap`` -> Live Link Face CSV (``arkit.csv``'s map)."""
+    from autofdp.animate.animation import stream_values
+    from autofdp.animate.fapfile import read_fap, write_fap
+    from autofdp.animate.livelink import (
+        is_live_link,
+        read_live_link,
+        take_to_stream,
+        values_to_take,
+        write_live_link,
+    )
+
+    to_fap = is_live_link(source)
+    check_output_paths({"-o": ("fap" if to_fap else "csv", output)},
+                       {("Live Link Face CSV" if to_fap else "FAP file"): source})
+    if to_fap:
+        take = read_live_link(source)
+        stream = take_to_stream(take, name=source.stem)
+        report(f"{source.name}: {take.n_frames} frames at {take.fps:g} fps "
+               f"(timecode {take.start}, {take.timecode_rate} fps)")
+        with StagedOutputs() as staged:
+            write_fap(stream, staged.path(output))
+    else:
+        stream = read_fap(source, unmasked=unmasked)
+        values = stream_values(stream)
+        take = values_to_take(values, stream.frame_numbers, stream.fps)
+        report(f"{source.name}: {stream.n_frames} frames at {stream.fps:g} fps")
+        with StagedOutputs() as staged:
+            write_live_link(take, staged.path(output))
+    report(f"wrote {output}")
 
 
 def _counter(report: Report, what: str) -> Callable[[int, int], None]:

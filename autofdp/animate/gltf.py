@@ -38,6 +38,7 @@ from PIL import Image
 from scipy.spatial.transform import Rotation as SciRotation
 
 from autofdp.animate.deform import HEAD_FAPS, Deformer, Joint
+from autofdp.geometry.normals import NormalOperator
 from autofdp.io.output import write_atomic
 from autofdp.resources import fap_table
 
@@ -363,3 +364,67 @@ def write_glb(
     written = write_atomic(path, data)
     logger.info("wrote %s (%.1f MB)", path, len(data) / 1e6)
     return written
+
+
+def build_target_glb(mesh, names: list[str], displacements: np.ndarray, *,
+                     name: str = "autofdp face") -> bytes:
+    """A GLB of the neutral mesh with named morph targets and no animation.
+
+    What avatar tools expect of a blend-shape head: one mesh whose targets are named in
+    ``mesh.extras.targetNames`` (Blender's glTF importer makes them shape keys, three.js its
+    ``morphTargetDictionary``), vertex normals with their change per target (``NORMAL`` in
+    each target, so three.js shades a moved face right; Blender recomputes them), and the
+    mesh's texture.
+
+    Parameters
+    ----------
+    mesh : FaceMesh
+    names : list of str
+        One per target.
+    displacements : (t, n, 3) float
+        Per file vertex, mesh units, weight 1.
+    name : str
+        Scene and mesh name.
+    """
+    to_file = np.asarray(mesh.render_to_file, np.int64)
+    faces = np.asarray(mesh.render_mesh.faces, np.uint32)
+    neutral = np.asarray(mesh.vertices, np.float64)
+    normal_of = NormalOperator(mesh.faces, len(neutral))
+    base_normals = _unit_normals(normal_of(neutral))
+    gltf = pygltflib.GLTF2(asset=pygltflib.Asset(generator="autofdp", version="2.0"))
+    blob = _Blob(gltf)
+    attributes = pygltflib.Attributes(
+        POSITION=blob.accessor(neutral[to_file].astype(np.float32), pygltflib.VEC3, _ARRAY,
+                               bounds=True),
+        NORMAL=blob.accessor(base_normals[to_file], pygltflib.VEC3, _ARRAY),
+    )
+    material = _material(gltf, blob, mesh, attributes)
+    targets = []
+    for delta in np.asarray(displacements, np.float64):
+        normals = _unit_normals(normal_of(neutral + delta))
+        targets.append({
+            "POSITION": blob.accessor(delta[to_file].astype(np.float32), pygltflib.VEC3,
+                                      _ARRAY, bounds=True),
+            "NORMAL": blob.accessor((normals - base_normals)[to_file], pygltflib.VEC3, _ARRAY),
+        })
+    primitive = pygltflib.Primitive(
+        attributes=attributes, indices=blob.accessor(faces.ravel(), pygltflib.SCALAR, _INDEX),
+        material=material, targets=targets or None, mode=pygltflib.TRIANGLES,
+    )
+    gltf.meshes.append(pygltflib.Mesh(name=name, primitives=[primitive],
+                                      weights=[0.0] * len(targets) if targets else None,
+                                      extras={"targetNames": list(names)}))
+    gltf.nodes.append(pygltflib.Node(name=name, mesh=0))
+    gltf.scenes.append(pygltflib.Scene(name=name, nodes=[0]))
+    gltf.scene = 0
+    gltf.buffers.append(pygltflib.Buffer(byteLength=blob.size))
+    gltf.set_binary_blob(blob.bytes())
+    return b"".join(gltf.save_to_bytes())
+
+
+def _unit_normals(normals: np.ndarray) -> np.ndarray:
+    """float32 unit normals; a vertex no face uses gets +z (glTF requires unit NORMALs)."""
+    normals = np.asarray(normals, np.float64).copy()
+    length = np.linalg.norm(normals, axis=1)
+    normals[length < 1e-12] = (0.0, 0.0, 1.0)
+    return (normals / np.linalg.norm(normals, axis=1)[:, None]).astype(np.float32)

@@ -261,6 +261,29 @@ def _times(path: Path, codes: list[tuple[int, tuple[int, int, float]]]
     return rate, times
 
 
+def take_info(take: Take) -> tuple[dict, str]:
+    """A JSON-ready summary of a take and its text (for ``autofdp fap-info``).
+
+    The shapes listed are those that reach 0.05 in some frame (trackers never send exact 0s).
+    """
+    peak = take.weights.max(axis=0) if take.n_frames else np.zeros(52)
+    shapes = [name for name, p in zip(ARKIT_NAMES, peak) if p >= 0.05]
+    moving = [name for (name, _), a in zip(ANGLE_COLUMNS, np.abs(take.angles).max(axis=0))
+              if a > 0]
+    duration = take.n_frames / take.fps
+    info = {"format": "live-link-face", "fps": take.fps, "timecode_rate": take.timecode_rate,
+            "start": take.start, "frames": take.n_frames, "duration": duration,
+            "shapes": shapes, "angles": moving}
+    text = "\n".join([
+        "format:   Live Link Face CSV (ARKit blend shapes)",
+        f"frames:   {take.n_frames} at {take.fps:g} fps ({duration:.2f} s), timecode "
+        f"{take.start} at {take.timecode_rate} fps",
+        f"shapes:   {len(shapes)} of 52 reach 0.05: {', '.join(shapes) or '(none)'}",
+        f"angles:   {', '.join(moving) or '(none)'}",
+    ])
+    return info, text
+
+
 def take_to_stream(take: Take, name: str = "live_link") -> FapStream:
     """A take as a FAP stream: weights through ``arkit.csv``, angles to FAPs 48-50 and 23-26.
 

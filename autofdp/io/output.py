@@ -123,6 +123,8 @@ OUTPUT_SUFFIXES = {
     "glb": (".glb",),
     "picture": (".png",),
     "rig": (".json",),
+    "fap": (".fap",),
+    "csv": (".csv",),
     "folder": None,
 }
 _INSTEAD = {
