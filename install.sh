@@ -44,7 +44,7 @@ py_version=$("$python" -c 'import sys; print("%d.%d" % sys.version_info[:2])')
 # libraries Open3D's GLFW dlopens for the review window.
 apt_packages=(libegl1 libegl-mesa0 libgl1 libgl1-mesa-dri libusb-1.0-0 libx11-6 libx11-xcb1
               libxcursor1 libxext6 libxi6 libxinerama1 libxrandr2 libxrender1 libxxf86vm1)
-(( test_tools )) && apt_packages+=(xvfb xdotool ffmpeg x11-utils)
+(( test_tools )) && apt_packages+=(xvfb xdotool ffmpeg x11-utils blender python3-numpy)
 if [[ ! -x "$venv/bin/python" ]] && ! "$python" -c 'import ensurepip, venv' 2>/dev/null; then
   apt_packages+=("python$py_version-venv")  # Debian splits venv and ensurepip out of python3
 fi

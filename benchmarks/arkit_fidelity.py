@@ -97,7 +97,7 @@ def main() -> None:
         rig = add_animation_data(mesh, label_mesh(mesh))
         print(f"labelled the ICT head in {time.perf_counter() - t0:.1f} s")
     targets = build_targets(mesh.vertices, rig, ("arkit",))
-    by_name = dict(zip(targets.names, targets.displacements.astype(np.float64)))
+    by_name = dict(zip(targets.names, targets.displacements.astype(np.float64), strict=True))
     shapes = np.load(NPZ)
     scored = scored_vertices(mesh.vertices, mesh.faces)
     rows = []

@@ -153,7 +153,7 @@ def arkit_matrix() -> np.ndarray:
 
 
 def weights_to_faps(weights: np.ndarray) -> np.ndarray:
-    """ARKit weights ``(f, 52)`` (columns in :data:`ARKIT_NAMES` order) -> FAP values ``(f, 69)``."""
+    """ARKit weights ``(f, 52)`` (:data:`ARKIT_NAMES` order) -> FAP values ``(f, 69)``."""
     weights = np.asarray(weights, np.float64)
     return weights @ arkit_matrix()
 

@@ -267,9 +267,9 @@ def take_info(take: Take) -> tuple[dict, str]:
     The shapes listed are those that reach 0.05 in some frame (trackers never send exact 0s).
     """
     peak = take.weights.max(axis=0) if take.n_frames else np.zeros(52)
-    shapes = [name for name, p in zip(ARKIT_NAMES, peak) if p >= 0.05]
-    moving = [name for (name, _), a in zip(ANGLE_COLUMNS, np.abs(take.angles).max(axis=0))
-              if a > 0]
+    shapes = [name for name, p in zip(ARKIT_NAMES, peak, strict=True) if p >= 0.05]
+    reach = np.abs(take.angles).max(axis=0)
+    moving = [name for (name, _), a in zip(ANGLE_COLUMNS, reach, strict=True) if a > 0]
     duration = take.n_frames / take.fps
     info = {"format": "live-link-face", "fps": take.fps, "timecode_rate": take.timecode_rate,
             "start": take.start, "frames": take.n_frames, "duration": duration,

@@ -97,7 +97,7 @@ def build_targets(neutral: np.ndarray, rig, sets: tuple[str, ...] = DEFAULT_SETS
         morphs = build_morphs(deformer, np.zeros((1, 69)), np.arange(deformer.n))
         names += morphs.names
         parts.append(np.stack(morphs.targets).astype(np.float32))
-    empty = [name for name, d in zip(names, np.concatenate(parts)) if not np.any(d)]
+    empty = [name for name, d in zip(names, np.concatenate(parts), strict=True) if not np.any(d)]
     if empty:
         logger.info("targets that move nothing on this rig: %s", ", ".join(empty))
     return Targets(names, np.concatenate(parts) if parts else np.zeros((0,) + neutral.shape,
@@ -113,7 +113,7 @@ def write_obj_targets(folder: str | os.PathLike[str], mesh, neutral: np.ndarray,
     folder = Path(folder)
     uv_text, face_text = obj_topology(mesh)
     written = []
-    for name, delta in zip(targets.names, targets.displacements):
+    for name, delta in zip(targets.names, targets.displacements, strict=True):
         path = folder / f"{name}.obj"
         path.write_text(format_obj(neutral + delta, uv_text, face_text, f"autofdp target {name}"),
                         encoding="utf-8")
