@@ -2,7 +2,7 @@
 # Installs autofdp on a Debian/Ubuntu machine, into a virtual environment of this checkout.
 #
 #   ./install.sh          the library and the autofdp command, in .venv/
-#   ./install.sh --test   also the test tools (pytest, ruff, ...; Xvfb, xdotool, ffprobe)
+#   ./install.sh --test   also the test tools (pytest, ruff, ...; Xvfb, xdotool, ffprobe, Blender)
 #
 # 1. apt: the shared libraries the wheels load (EGL/Mesa for headless rendering; libusb and X11
 #    for Open3D, whose review window also dlopens the X11 extensions GLFW uses) and, where the

@@ -89,11 +89,8 @@ def test_left_and_right_shapes_are_mirror_images():
     for name in APPLE:
         if name.endswith("Left"):
             twin = name[:-4] + "Right"
-            if name == "jawLeft" or name == "mouthLeft":  # the motion itself is sideways
-                np.testing.assert_array_equal(mirror(values[name]), values[twin], err_msg=name)
-            else:
-                np.testing.assert_array_equal(mirror(values[name]), values[twin], err_msg=name)
-        elif not name.endswith("Right") and name not in ("jawLeft", "jawRight"):
+            np.testing.assert_array_equal(mirror(values[name]), values[twin], err_msg=name)
+        elif not name.endswith("Right"):  # both sides at once: its own mirror image
             np.testing.assert_array_equal(mirror(values[name]), values[name], err_msg=name)
 
 
