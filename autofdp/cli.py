@@ -68,18 +68,33 @@ def label_command(args: argparse.Namespace) -> int:
     mesh_path = Path(args.mesh)
     rig_path = Path(args.output) if args.output else mesh_path.with_suffix(".rig.json")
     check_writable(rig_path)
-    label_to_files(
+    rig = label_to_files(
         mesh_path,
         rig_path,
         texture=args.texture,
         orientation=_orientation(args),
         auto_orient=args.auto_orient,
+        hint=Path(args.hint) if args.hint else None,
         keep_manual=args.keep_manual,
         regions=not args.no_regions,
         overview=not args.no_overview,
         report=report,
     )
-    return 0
+    doubts = rig["labelling"].get("doubts", [])
+    if not doubts:
+        return 0
+    # Doubts go to stderr even with --quiet: the rig is written, but its labels may be wrong.
+    for doubt in doubts:
+        fdps = f" [{' '.join(doubt['fdps'])}]" if doubt["fdps"] else ""
+        print(f"autofdp: doubt: {doubt['code']}: {doubt['message']}{fdps}", file=sys.stderr)
+    print(f"autofdp: {rig_path} written but doubtful ({len(doubts)} doubts): look at its "
+          "overview picture, correct it in `autofdp review`, or label again with --hint "
+          "hints.json (the eye centres, nose tip and mouth corners)", file=sys.stderr)
+    return DOUBTFUL
+
+
+#: Exit status of ``label`` when the rig is written but the self-check doubts it.
+DOUBTFUL = 4
 
 
 def review_command(args: argparse.Namespace) -> int:
@@ -171,6 +186,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--front", help="the axis the face looks along (default +z)")
     p.add_argument("--auto-orient", action="store_true",
                    help="try the 24 axis-aligned orientations and keep the best")
+    p.add_argument("--hint", metavar="HINTS.json",
+                   help="the two eye centres, the nose tip and the two mouth corners as 3D "
+                   "points in the mesh's coordinates, for a head the detector does not find")
     p.add_argument("--keep-manual", action="store_true",
                    help="keep the FDPs marked manual in an existing rig at --output")
     p.add_argument("--no-regions", action="store_true",

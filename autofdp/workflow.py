@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from autofdp.errors import AutofdpError, OutputError, RigError
+from autofdp.io.hints import read_hints
 from autofdp.io.mesh import FaceMesh, input_files, load_mesh
 from autofdp.io.output import StagedOutputs, check_output_paths, staged_dir
 from autofdp.io.rigfile import check_mesh_matches, read_rig, write_rig
@@ -66,6 +67,7 @@ def label_to_files(
     texture: str | None = None,
     orientation: np.ndarray | None = None,
     auto_orient: bool = False,
+    hint: Path | None = None,
     keep_manual: bool = False,
     regions: bool = True,
     overview: bool = True,
@@ -82,8 +84,9 @@ def label_to_files(
                                                         else None),
          f"the regions picture {regions_path.name}": ("picture", regions_path
                                                       if overview and regions else None)},
-        mesh_inputs(mesh_path, texture),
+        {**mesh_inputs(mesh_path, texture), "hint file": hint},
     )
+    hints = read_hints(hint) if hint is not None else None  # before the mesh is even read
     mesh = load_mesh(mesh_path, texture=texture)
     report(f"loaded {mesh.name}: {len(mesh.vertices)} vertices, {len(mesh.faces)} triangles")
     old = None
@@ -93,7 +96,7 @@ def label_to_files(
         old = read_rig(rig_path)
         check_mesh_matches(old, mesh, str(rig_path))
     rig = label_mesh(mesh, LabelOptions(orientation=orientation, auto_orient=auto_orient,
-                                        progress=report))
+                                        hints=hints, hint_source=str(hint), progress=report))
     if old is not None:
         kept = keep_manual_fdps(rig, old)
         report(f"kept {len(kept)} manual FDPs: {' '.join(kept) or '-'}")

@@ -530,7 +530,22 @@ class _Checker:
             self.string(note, _key("animation_notes", key))
 
     def labelling(self, value: Any) -> None:
-        self.object(value, "labelling")  # a record of the run; nothing reads it back
+        # A record of the run; only its doubts are read back (the overview, review).
+        labelling = self.object(value, "labelling")
+        if "doubts" not in labelling:
+            return
+        for k, doubt in enumerate(self._list(labelling["doubts"], "labelling.doubts",
+                                             "doubts")):
+            path = f"labelling.doubts[{k}]"
+            doubt = self.object(doubt, path)
+            self._need(doubt, path, ("code", "message", "fdps"))
+            for key in ("code", "message"):
+                if not (isinstance(doubt[key], str) and doubt[key].strip()
+                        and "\n" not in doubt[key]):
+                    self.fail(f"{path}.{key}", "must be a one-line string", doubt[key])
+            for j, fdp in enumerate(self._list(doubt["fdps"], f"{path}.fdps",
+                                               "feature point ids")):
+                self.fdp_id(fdp, f"{path}.fdps[{j}]")
 
     def _need(self, entry: dict, path: str, keys: Iterable[str]) -> None:
         for key in keys:

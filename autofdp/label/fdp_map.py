@@ -37,6 +37,9 @@ class FdpEstimate:
     vertex : int, optional
         The vertex the point must own, when the nearest one may be on the wrong side of a
         slit (a lower-lip point where the lips touch).
+    spread : float
+        How far its views disagreed (the largest consensus spread of its landmarks), working
+        units; nan for points no view placed.
     """
 
     point: np.ndarray
@@ -45,6 +48,7 @@ class FdpEstimate:
     note: str = ""
     interior: bool = False
     vertex: int | None = None
+    spread: float = float("nan")
 
 
 @dataclass(frozen=True)

@@ -29,11 +29,14 @@ from autofdp.errors import MeshError
 from autofdp.fapu import FaceFrame
 from autofdp.geometry.geodesic import weld_map
 from autofdp.geometry.normals import vertex_normals
+from autofdp.io.hints import HINT_NAMES
 from autofdp.io.mesh import FaceMesh
-from autofdp.label.backproject import combine_views
+from autofdp.label.backproject import Consensus, backproject, combine_views
 from autofdp.label.eyes import LEFT_LID, RIGHT_LID, covered_eyes
 from autofdp.label.fdp_map import FdpEstimate, landmark_rules, missing_reason
 from autofdp.label.frontal import (
+    FACE_MARGIN,
+    FACE_YFOV,
     LEFT_EYE,
     RIGHT_EYE,
     face_camera_from_box,
@@ -46,6 +49,18 @@ from autofdp.label.openings import boundary_loops
 from autofdp.label.orient import MIN_FACE_SCORE, choose_orientation, find_face_box
 from autofdp.label.refine import cast_in_face_frame, refine_on_geometry
 from autofdp.label.scene import LabelScene
+from autofdp.label.selfcheck import (
+    Doubt,
+    check_labelling,
+    face_points,
+    face_samples,
+    head_asymmetry,
+    hint_doubt,
+    landmark_points,
+    mirror_images,
+    plane_of_symmetry,
+)
+from autofdp.label.template import hint_frame, snap_hints, template_anchors, template_landmarks
 from autofdp.label.to_rig import assemble_rig
 from autofdp.label.views import (
     DEFAULT_VIEWS,
@@ -53,7 +68,8 @@ from autofdp.label.views import (
     onto_frontal_rays,
     silhouette_points,
 )
-from autofdp.render.camera import Camera
+from autofdp.render.camera import Camera, framing_camera
+from autofdp.render.raycast import SurfaceCaster
 from autofdp.resources import fdp_points
 
 logger = logging.getLogger(__name__)
@@ -80,10 +96,17 @@ class LabelOptions:
     views : tuple of (yaw, pitch) degrees
     progress : callable(str), optional
         Receives one line per stage.
+    hints : dict of str to (3,) float, optional
+        The five hints of :mod:`autofdp.io.hints` (mesh coordinates): the face is framed from
+        them (``orientation`` and ``auto_orient`` are then not used).
+    hint_source : str
+        Where the hints come from, for messages.
     """
 
     orientation: np.ndarray | None = None
     auto_orient: bool = False
+    hints: dict[str, np.ndarray] | None = None
+    hint_source: str = "hints"
     image_size: int = 512
     views: tuple[tuple[float, float], ...] = DEFAULT_VIEWS
     progress: Progress | None = None
@@ -126,6 +149,8 @@ def label_mesh(mesh: FaceMesh, options: LabelOptions | None = None) -> dict:
     options = options or LabelOptions()
     stage = _Stage(options)
     detector = LandmarkDetector()
+    if options.hints is not None:
+        return _label_with_hints(mesh, detector, options, stage)
     rotation = np.eye(3) if options.orientation is None else np.asarray(options.orientation)
     if options.auto_orient:
         rotation, score = choose_orientation(mesh, detector)
@@ -209,6 +234,124 @@ def _label_from_camera(
         "up": (to_mesh @ camera.pose[:3, 1]).tolist(),
         "yfov": camera.yfov,
     }
+    spread = {i: e.spread for i, e in estimates.items()}
+    rig["labelling"]["doubts"] = [d.as_dict() for d in self_check(scene, rig, spread)]
+    stage("selfcheck", f"self-check: {len(rig['labelling']['doubts'])} doubts")
+    rig["labelling"]["seconds"]["selfcheck"] = round(options.timings["selfcheck"], 3)
+    return rig
+
+
+def self_check(scene: LabelScene, rig: dict, spread: dict[str, float]) -> list[Doubt]:
+    """The doubts about ``rig`` (:func:`autofdp.label.selfcheck.check_labelling`).
+
+    ``spread`` is each FDP's view disagreement in working units (the mesh's own: the working
+    frame only turns it). The head's symmetry is measured on the surface labelling worked on.
+    """
+    frame = FaceFrame.from_dict(rig["frame"])
+    es0 = float(rig["fapu"]["ES0"])
+    # Face frame in ES0 <-> working coordinates: working = rotation @ mesh.
+    axes = frame.axes @ scene.rotation.T
+    origin = scene.rotation @ frame.origin
+    points = face_points(rig)
+    plane = plane_of_symmetry(points, set(landmark_points(rig)))
+    samples = face_samples((scene.vertices[scene.used] - origin) @ axes.T / es0, plane)
+    images = mirror_images(samples, plane)
+    on_surface, _, _ = scene.caster.closest(origin + es0 * images @ axes)
+    asymmetry = head_asymmetry(images, (on_surface - origin) @ axes.T / es0)
+    return check_labelling(rig, spread={i: s / es0 for i, s in spread.items()},
+                           asymmetry=asymmetry)
+
+
+#: Confidence of the points the template places (no detector saw them) and of the hinted ones.
+TEMPLATE_CONFIDENCE, HINT_CONFIDENCE = 0.5, 0.9
+
+#: The detector's eyes and mouth corners must be within this many eye distances of the hints
+#: for its labelling to be kept over the template's.
+HINT_AGREEMENT = 0.3
+
+
+def _label_with_hints(
+    mesh: FaceMesh, detector: LandmarkDetector, options: LabelOptions, stage: _Stage
+) -> dict:
+    """Label from the five hints: framed by them, the detector's where it agrees, else the
+    template's (:mod:`autofdp.label.template`)."""
+    surface = mesh.surface
+    if not surface:
+        raise MeshError(surface.problem)
+    where = options.hint_source
+    snapped = snap_hints(SurfaceCaster(mesh.vertices, surface.faces), options.hints, where)
+    rotation = hint_frame(snapped, where).axes  # mesh -> working: +Y up, +Z out of the face
+    scene = LabelScene(mesh, rotation, options.image_size)
+    try:
+        hints = np.stack([rotation @ snapped[name] for name in HINT_NAMES])
+        es = float(np.linalg.norm(hints[1] - hints[0]))
+        template = template_landmarks(scene.caster, hints, es)
+        scene.keep_to_head(template)
+        camera = framing_camera(template, np.array([0.0, 0.0, -1.0]), np.array([0.0, 1.0, 0.0]),
+                                options.image_size, options.image_size, margin=FACE_MARGIN,
+                                yfov=FACE_YFOV)
+        stage("hints", f"face framed from the hints in {where}")
+        lm = detector.detect(scene.render(camera))
+        if lm:
+            points = backproject(scene.caster, camera, lm.xy).raw_point
+            seen = template_anchors(points)
+            gap = np.linalg.norm(seen - hints, axis=1) / es
+            if np.isfinite(gap).all() and gap.max() <= HINT_AGREEMENT:
+                rig = _label_from_camera(scene, detector, camera, points, options, stage)
+                scene.notes.append(f"framed from the hints in {where}; the detector found the "
+                                   "face there")
+                return _with_hints(scene, rig, snapped, detector_found=True)
+            logger.info("hints: the detector's face is %.2f eye distances off the hints",
+                        np.nanmax(gap))
+        rig = _label_from_template(scene, camera, template, hints, es, options, stage)
+        return _with_hints(scene, rig, snapped, detector_found=False)
+    finally:
+        scene.close()
+
+
+def _with_hints(scene: LabelScene, rig: dict, snapped: dict[str, np.ndarray],
+                detector_found: bool) -> dict:
+    """Record the hints in the rig, and doubt it where its points are far from them."""
+    rig["labelling"]["hints"] = {name: [round(float(c), 7) for c in p]
+                                 for name, p in snapped.items()}
+    rig["labelling"]["notes"] = [*scene.notes, *[n for n in rig["labelling"]["notes"]
+                                                 if n not in scene.notes]]
+    doubts = rig["labelling"]["doubts"]
+    doubt = hint_doubt(rig, snapped, HINT_AGREEMENT)
+    if doubt is not None:
+        doubts.append(doubt.as_dict())
+    return rig
+
+
+def _label_from_template(
+    scene: LabelScene, camera: Camera, template: np.ndarray, hints: np.ndarray, es: float,
+    options: LabelOptions, stage: _Stage,
+) -> dict:
+    """Label from the template laid on the mesh (the detector did not find the face)."""
+    xy, _ = camera.project(template)
+    landmarks = FaceLandmarks(xy=xy, z=np.zeros(len(xy)), face_score=0.0,
+                              presence=TEMPLATE_CONFIDENCE, iris_valid=True, box=np.zeros(4))
+    n = len(template)
+    consensus = Consensus(template.copy(), np.zeros(n), np.ones(n, int), np.ones(n, bool))
+    symmetry = landmark_frame(template)
+    scene.notes.append("the detector did not find the face: labelled from the five hints and "
+                       "a face template laid on the mesh; check the points in `autofdp review`")
+    estimates, missing = _map_fdps(scene, consensus, landmarks, template, es, {}, symmetry)
+    # The hinted points are the user's own.
+    for fdp, k in (("3.6", 0), ("3.5", 1), ("9.3", 2), ("8.4", 3), ("8.3", 4)):
+        if fdp != "9.3":  # the nose tip keeps the most protruding point near the hint
+            estimates[fdp].point = hints[k]
+        estimates[fdp].method = "hint" + estimates[fdp].method.removeprefix("landmark")
+        estimates[fdp].confidence = HINT_CONFIDENCE
+    for e in estimates.values():
+        if e.method.startswith("landmark"):
+            e.method = "template" + e.method.removeprefix("landmark")
+    stage("fdp", f"{len(estimates)} feature points placed from the template, "
+                 f"{len(missing)} missing")
+    rig = assemble_rig(scene, estimates, missing, symmetry.axes, 0, options.timings)
+    spread = {i: e.spread for i, e in estimates.items()}
+    rig["labelling"]["doubts"] = [d.as_dict() for d in self_check(scene, rig, spread)]
+    stage("selfcheck", f"self-check: {len(rig['labelling']['doubts'])} doubts")
     return rig
 
 
@@ -249,7 +392,7 @@ def _map_fdps(
         note = notes_closed.get(rule.fdp, "")
         method = "estimated" if note else "landmark"
         estimates[rule.fdp] = FdpEstimate(p.mean(axis=0), confidence * (0.5 if note else 1.0),
-                                          method, note)
+                                          method, note, spread=s)
     # Snap means of several landmarks and estimated pupils onto the surface.
     ids = list(estimates)
     surface, _, _ = scene.caster.closest(np.stack([estimates[i].point for i in ids]))

@@ -3,6 +3,8 @@
 Three panels: the face's right profile, the front, the left profile. A point is drawn filled
 where it is visible in that panel and as a ring where the surface hides it (ears from the front,
 the head pivot 7.1 everywhere). Colour tells confidence: green >= 0.7, amber >= 0.4, red below.
+The self-check's doubts (``labelling.doubts``) are listed in red under the title, and the points
+they concern get a red ring around their marker.
 """
 
 from __future__ import annotations
@@ -57,16 +59,23 @@ def draw_overview(
     ids = list(rig["fdp"])
     positions = np.array([rig["fdp"][i]["position"] for i in ids], float)
     caster = SurfaceCaster(mesh.vertices, mesh.faces)
+    doubts = rig.get("labelling", {}).get("doubts", [])
+    doubted = {fdp for doubt in doubts for fdp in doubt["fdps"]}
     panels = []
     with Renderer(mesh, size, size) as renderer:
         for camera in panel_cameras(mesh.vertices[np.unique(mesh.faces)], frame, es0, size):
             image = np.ascontiguousarray(renderer.draw(None, camera))
             xy, _ = camera.project(positions)
             seen = caster.visible(camera, positions, tolerance=0.03 * es0)
-            _draw_points(image, ids, xy, seen, [rig["fdp"][i]["confidence"] for i in ids])
+            _draw_points(image, ids, xy, seen, [rig["fdp"][i]["confidence"] for i in ids],
+                         doubted)
             panels.append(image)
     sheet = np.concatenate(panels, axis=1)
-    header = np.full((44, sheet.shape[1], 3), 255, np.uint8)
+    header = np.full((44 + 22 * len(doubts), sheet.shape[1], 3), 255, np.uint8)
+    for k, doubt in enumerate(doubts):
+        line = f"DOUBT {doubt['code']}: {doubt['message']}"
+        cv2.putText(header, line[:int(sheet.shape[1] / 7.5)], (10, 58 + 22 * k),
+                    cv2.FONT_HERSHEY_SIMPLEX, 0.5, RED, 1, cv2.LINE_AA)
     fapu = rig["fapu"]
     text = title or Path(rig["mesh"]["path"]).name
     text += (f"   {len(ids)} FDPs, {len(rig['missing'])} missing   ES0={fapu['ES0']:.4g} "
@@ -81,9 +90,11 @@ def draw_overview(
 
 
 def _draw_points(
-    image: np.ndarray, ids: list[str], xy: np.ndarray, seen: np.ndarray, confidence: list[float]
+    image: np.ndarray, ids: list[str], xy: np.ndarray, seen: np.ndarray, confidence: list[float],
+    doubted: set[str] = frozenset(),
 ) -> None:
-    """Markers and numbers on one panel (in place), visible points on top."""
+    """Markers and numbers on one panel (in place), visible points on top; a red ring around
+    the points in ``doubted``."""
     order = np.argsort(seen)  # hidden first, so visible markers are drawn over them
     for k in order:
         if not np.isfinite(xy[k]).all():
@@ -95,6 +106,8 @@ def _draw_points(
             cv2.circle(image, centre, 4, (0, 0, 0), 1, cv2.LINE_AA)
         else:
             cv2.circle(image, centre, 4, colour, 1, cv2.LINE_AA)
+        if ids[k] in doubted:
+            cv2.circle(image, centre, 8, RED, 2, cv2.LINE_AA)
         if seen[k]:
             label_at = (centre[0] + 5, centre[1] - 4)
             cv2.putText(image, ids[k], label_at, cv2.FONT_HERSHEY_SIMPLEX, 0.33, (255, 255, 255),

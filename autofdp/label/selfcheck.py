@@ -1,0 +1,323 @@
+"""The labelling's self-check: does what was labelled look like a face, seen from the front?
+
+Pure functions over the labelled points (the rig's ``fdp``, ``frame`` and ``fapu``) and what the
+labeller knows besides (how far each point's views disagreed, the head's vertices). Each check
+that fails gives a :class:`Doubt` (a code, a one-line message, the FDPs concerned); the rig lists
+them in ``labelling.doubts`` and ``autofdp label`` exits with status 4.
+
+Everything is measured in the face frame (x = the face's left, y up, z out of the face) in units
+of ES0, so that nothing depends on the file's orientation or units. The thresholds sit between
+what the corpus meshes give (the scans, ICT, MakeHuman, the MediaPipe faces and the bundled face,
+plainly and in the invariance tests' rotations with ``--auto-orient``) and what labellings with
+points off their features give (a stylized monkey head labelled on the side of its head and an
+ear: the README's table has the figures); each constant says where it sits and why.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+from functools import cache
+
+import numpy as np
+
+from autofdp.fapu import FaceFrame
+from autofdp.resources import fdp_points, read_table
+
+
+@dataclass(frozen=True)
+class Doubt:
+    """One reason to doubt a labelling.
+
+    Attributes
+    ----------
+    code : str
+        What failed: ``mirror``, ``order``, ``proportions``, ``symmetry``, ``views``,
+        ``confidence`` or ``hint``.
+    message : str
+        One line for the user: what is wrong and what to do.
+    fdps : tuple of str
+        The feature points concerned (may be empty for the whole face).
+    """
+
+    code: str
+    message: str
+    fdps: tuple[str, ...] = ()
+
+    def as_dict(self) -> dict:
+        """The rig's ``labelling.doubts`` entry."""
+        return {"code": self.code, "message": self.message, "fdps": list(self.fdps)}
+
+
+#: Doubt codes a rig may hold.
+DOUBT_CODES = ("mirror", "order", "proportions", "symmetry", "views", "confidence", "hint")
+
+
+@cache
+def mirror_pairs() -> tuple[tuple[str, str], ...]:
+    """(left, right) FDP pairs mirrored about the face's plane (``fdp_mirror.csv``)."""
+    return tuple((row["left"], row["right"]) for row in read_table("fdp_mirror.csv"))
+
+
+#: Points the detector places (landmarks, refined or not); ears, skull, tongue and the head
+#: pivot come from the geometry alone and are judged by their own rules, not these checks.
+def landmark_points(rig: Mapping) -> list[str]:
+    return [i for i, e in rig["fdp"].items()
+            if not i.startswith(("6.", "7.", "10.", "11.4", "11.5", "11.6"))
+            and e.get("source", "auto") == "auto"]
+
+
+def face_points(rig: Mapping) -> dict[str, np.ndarray]:
+    """The rig's FDP positions in the face frame, in ES0: ``{fdp: (3,)}``."""
+    frame = FaceFrame.from_dict(rig["frame"])
+    es0 = float(rig["fapu"]["ES0"])
+    ids = list(rig["fdp"])
+    p = frame.to_face(np.array([rig["fdp"][i]["position"] for i in ids], float)) / es0
+    return dict(zip(ids, p, strict=True))
+
+
+# ----------------------------------------------------------------------------- measures
+
+
+def mirror_residuals(points: Mapping[str, np.ndarray], ids: set[str]) -> dict[str, float]:
+    """Per mirror pair in ``ids``: how far the right point is from the left one's mirror image.
+
+    The plane is x = c, c the median of the pairs' midpoints' x (the frame's origin is between
+    the pupils, which are off the plane by however unevenly they were placed). ES0 units.
+    """
+    pairs = [(a, b) for a, b in mirror_pairs() if a in ids and b in ids]
+    if not pairs:
+        return {}
+    left = np.stack([points[a] for a, _ in pairs])
+    right = np.stack([points[b] for _, b in pairs])
+    c = float(np.median(0.5 * (left[:, 0] + right[:, 0])))
+    mirrored = right * np.array([-1.0, 1.0, 1.0]) + np.array([2 * c, 0.0, 0.0])
+    residual = np.linalg.norm(left - mirrored, axis=1)
+    return {f"{a}/{b}": float(r) for (a, b), r in zip(pairs, residual, strict=True)}
+
+
+def face_samples(vertices: np.ndarray, plane_x: float, count: int = 4000) -> np.ndarray:
+    """Vertices ``(k, 3)`` of the front of the face, face frame in ES0, for the symmetry test.
+
+    Those within 1.2 ES0 of the plane of symmetry and from 1.6 ES0 below the pupils to 0.8
+    above them (the eyes, nose and mouth of any face), in front of the pupils' depth less
+    1 ES0; at most ``count`` of them, evenly spaced in the file's order.
+    """
+    v = np.asarray(vertices, float)
+    box = ((np.abs(v[:, 0] - plane_x) < 1.2) & (v[:, 1] > -1.6) & (v[:, 1] < 0.8)
+           & (v[:, 2] > -1.0))
+    picked = np.flatnonzero(box)
+    if len(picked) > count:
+        picked = picked[np.linspace(0, len(picked) - 1, count).astype(int)]
+    return v[picked]
+
+
+def mirror_images(samples: np.ndarray, plane_x: float) -> np.ndarray:
+    """``samples (k, 3)`` reflected about the plane x = ``plane_x``."""
+    return samples * np.array([-1.0, 1.0, 1.0]) + np.array([2 * plane_x, 0.0, 0.0])
+
+
+def head_asymmetry(samples: np.ndarray, mirrored_on_surface: np.ndarray) -> float:
+    """Median distance from the mirror images of the face's samples to the surface (ES0).
+
+    ``samples (k, 3)`` from :func:`face_samples`, ``mirrored_on_surface (k, 3)`` the surface
+    points closest to their mirror images (:func:`mirror_images`), face frame in ES0. A face
+    labelled on its front has the head's plane of symmetry for its own: the images land on
+    the surface; one fitted to the side of a head does not.
+    """
+    if len(samples) < 8:
+        return 0.0
+    return float(np.median(np.linalg.norm(mirrored_on_surface - samples, axis=1)))
+
+
+def plane_of_symmetry(points: Mapping[str, np.ndarray], ids: set[str]) -> float:
+    """x of the face's plane of symmetry (ES0): the median of the mirror pairs' midpoints."""
+    pairs = [(a, b) for a, b in mirror_pairs() if a in ids and b in ids]
+    if not pairs:
+        return 0.0
+    return float(np.median([0.5 * (points[a][0] + points[b][0]) for a, b in pairs]))
+
+
+# ----------------------------------------------------------------------------- thresholds
+
+#: A mirror pair's residual (ES0) above which the pair is named. The corpus's worst pair is
+#: the Lee Perry-Smith scan's outer eye corners (0.25: a real face, shut eyes, asymmetric);
+#: the others' worst stay under 0.1 (the jaw and chin corners). The monkey labelled on the
+#: side of its head: 4.0 (11.3/11.2), and most pairs above 0.5. 0.45 leaves the scan 1.8x.
+MIRROR_PAIR_LIMIT = 0.45
+
+#: Median residual over all landmark pairs (ES0): the corpus 0.008-0.032 (the scan highest),
+#: the side-of-head labelling 0.81. 0.12 is four times the scan's.
+MIRROR_MEDIAN_LIMIT = 0.12
+
+#: Ratios to ES0 that a face may have. The corpus: ENS0 0.75-0.85, MW0 0.77-1.08 (the bundled
+#: face smiles), MNS0 0.15-0.36 (0.15: the smile's parted lips; MakeHuman upright 0.16). Stylized
+#: heads get room on both sides (big cartoon eyes make the others small; a snout makes them
+#: large); the side-of-head labelling has MNS0 1.05 (its "mouth" far below its "nose").
+PROPORTIONS = {"ENS0": (0.25, 2.5), "MW0": (0.3, 2.5), "MNS0": (0.08, 0.9)}
+
+#: Median distance (ES0) from the mirror images of the face's vertices to the surface: the
+#: corpus 0.003-0.018 (the scan highest), the monkey labelled on the side of its head 0.41.
+#: 0.08 is four times the scan's.
+HEAD_ASYMMETRY_LIMIT = 0.08
+
+#: Views: a landmark point whose views disagree by more than this (ES0, the consensus's
+#: median distance) is unsure. The corpus: median 0.015-0.024, 90th percentile at most 0.042,
+#: none above 0.06; the monkey's side of the head: median 0.11.
+VIEW_SPREAD_LIMIT = 0.06
+
+#: Share of landmark points over :data:`VIEW_SPREAD_LIMIT` that makes the whole face doubtful:
+#: the corpus 0 %, the monkey's side of the head 58 %.
+VIEW_SPREAD_SHARE = 0.25
+
+#: Median confidence of the landmark points below which the detector was not sure of the face:
+#: the corpus 0.70-0.81 (MakeHuman lowest); the monkey's side of the head 0.21, the issue's
+#: koala in a three-quarter view 0.35.
+CONFIDENCE_LIMIT = 0.45
+
+
+def check_labelling(
+    rig: Mapping,
+    *,
+    spread: Mapping[str, float] | None = None,
+    asymmetry: float | None = None,
+) -> list[Doubt]:
+    """Every doubt about a labelled rig (empty when none).
+
+    Parameters
+    ----------
+    rig : dict
+        The rig (``fdp``, ``frame``, ``fapu``), positions in mesh coordinates.
+    spread : dict of FDP id to float, optional
+        How far the views disagreed on each point (the consensus's median distance), ES0.
+    asymmetry : float, optional
+        :func:`head_asymmetry` of the face, ES0.
+    """
+    points = face_points(rig)
+    ids = set(landmark_points(rig))
+    doubts: list[Doubt] = []
+    for check in (_check_order, _check_mirror, _check_proportions, _check_confidence):
+        doubt = check(rig, points, ids)
+        if doubt is not None:
+            doubts.append(doubt)
+    if spread:
+        doubt = _check_views(spread, ids)
+        if doubt is not None:
+            doubts.append(doubt)
+    if asymmetry is not None and asymmetry > HEAD_ASYMMETRY_LIMIT:
+        doubts.append(Doubt(
+            "symmetry", f"the face's plane of symmetry is not the head's (mirror distance "
+            f"{asymmetry:.2f} ES0 > {HEAD_ASYMMETRY_LIMIT}): the face may be labelled on the "
+            "side of the head", tuple(sorted(ids & {"3.5", "3.6", "9.3", "8.3", "8.4"},
+                                             key=_sort_key))))
+    return doubts
+
+
+def _check_order(rig: Mapping, p: Mapping[str, np.ndarray], ids: set[str]) -> Doubt | None:
+    """Pupils above the nose tip above the mouth above the chin; left on the left."""
+    wrong: list[str] = []
+    order = [("3.5", "3.6"), ("9.3",), ("8.1", "8.2", "2.2", "2.3"), ("2.1",)]
+    heights = [(group, np.mean([p[i][1] for i in group if i in p]))
+               for group in order if any(i in p for i in group)]
+    for (upper, y_up), (lower, y_low) in zip(heights, heights[1:], strict=False):
+        if not y_up > y_low:
+            wrong += [*upper, *lower]
+    plane = plane_of_symmetry(p, ids)
+    for i in ids:
+        side = fdp_points().get(i, {}).get("side")
+        if side in ("L", "R") and (p[i][0] - plane) * (1 if side == "L" else -1) < 0:
+            if i in ("3.5", "3.6", "3.7", "3.12", "8.3", "8.4", "4.5", "4.6"):
+                wrong.append(i)
+    if not wrong:
+        return None
+    wrong = sorted(set(wrong), key=_sort_key)
+    return Doubt("order", "the features are not in a face's order (pupils above the nose tip "
+                 "above the mouth above the chin, left on the left): " + " ".join(wrong),
+                 tuple(wrong))
+
+
+def _check_mirror(rig: Mapping, p: Mapping[str, np.ndarray], ids: set[str]) -> Doubt | None:
+    residual = mirror_residuals(p, ids)
+    if not residual:
+        return None
+    values = np.array(list(residual.values()))
+    bad = {k: v for k, v in residual.items() if v > MIRROR_PAIR_LIMIT}
+    median = float(np.median(values))
+    if not bad and median <= MIRROR_MEDIAN_LIMIT:
+        return None
+    worst = sorted(bad or residual, key=lambda k: -residual[k])[:6]
+    fdps = tuple(sorted({i for k in worst for i in k.split("/")}, key=_sort_key))
+    return Doubt("mirror", f"left and right points do not mirror each other (median "
+                 f"{median:.2f} ES0; worst " + ", ".join(f"{k} {residual[k]:.2f}" for k in worst)
+                 + ")", fdps)
+
+
+_FAPU_POINTS = {"ENS0": ("3.5", "3.6", "9.15"), "MW0": ("8.3", "8.4"),
+                "MNS0": ("9.15", "2.2")}
+
+
+def _check_proportions(rig: Mapping, p: Mapping[str, np.ndarray], ids: set[str]
+                       ) -> Doubt | None:
+    fapu = rig["fapu"]
+    es0 = float(fapu["ES0"])
+    off = []
+    for key, (low, high) in PROPORTIONS.items():
+        ratio = float(fapu[key]) / es0
+        if not low <= ratio <= high:
+            off.append((key, ratio, low, high))
+    if not off:
+        return None
+    fdps = tuple(sorted({i for key, *_ in off for i in _FAPU_POINTS[key]}, key=_sort_key))
+    return Doubt("proportions", "the face's proportions are outside any face's: " + ", ".join(
+        f"{key}/ES0 = {r:.2f} (expected {lo:g}-{hi:g})" for key, r, lo, hi in off), fdps)
+
+
+def _check_confidence(rig: Mapping, p: Mapping[str, np.ndarray], ids: set[str]
+                      ) -> Doubt | None:
+    conf = {i: float(rig["fdp"][i].get("confidence", 1.0)) for i in ids}
+    if not conf:
+        return None
+    median = float(np.median(list(conf.values())))
+    if median >= CONFIDENCE_LIMIT:
+        return None
+    low = sorted((i for i, c in conf.items() if c < CONFIDENCE_LIMIT), key=_sort_key)
+    return Doubt("confidence", f"the detector was unsure of the face (median confidence "
+                 f"{median:.2f} < {CONFIDENCE_LIMIT})", tuple(low))
+
+
+def _check_views(spread: Mapping[str, float], ids: set[str]) -> Doubt | None:
+    values = {i: s for i, s in spread.items() if i in ids and np.isfinite(s)}
+    if not values:
+        return None
+    unsure = sorted((i for i, s in values.items() if s > VIEW_SPREAD_LIMIT), key=_sort_key)
+    share = len(unsure) / len(values)
+    if share <= VIEW_SPREAD_SHARE:
+        return None
+    return Doubt("views", f"the views disagree on {len(unsure)} of {len(values)} points (by "
+                 f"more than {VIEW_SPREAD_LIMIT} ES0)", tuple(unsure))
+
+
+def hint_doubt(rig: Mapping, hints: Mapping[str, np.ndarray], limit: float) -> Doubt | None:
+    """A doubt when the labelled eyes, nose tip or mouth corners are off the user's hints.
+
+    ``hints``: ``{name: (3,)}`` (:data:`autofdp.io.hints.HINT_NAMES`), mesh coordinates;
+    ``limit`` in ES0.
+    """
+    from autofdp.io.hints import HINT_NAMES
+
+    es0 = float(rig["fapu"]["ES0"])
+    off = {}
+    for name, fdp in HINT_NAMES.items():
+        if fdp in rig["fdp"]:
+            d = np.linalg.norm(np.asarray(rig["fdp"][fdp]["position"]) - hints[name]) / es0
+            if d > limit:
+                off[fdp] = d
+    if not off:
+        return None
+    return Doubt("hint", "labelled points are off the hints: " + ", ".join(
+        f"{fdp} by {d:.2f} ES0" for fdp, d in off.items()), tuple(off))
+
+
+def _sort_key(fdp: str) -> tuple[int, int]:
+    group, index = fdp.split(".")
+    return int(group), int(index)
