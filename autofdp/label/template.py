@@ -126,18 +126,34 @@ def warp_template(hints: np.ndarray) -> np.ndarray:
     return template + warp(template)
 
 
+def face_forward(hints: np.ndarray) -> np.ndarray:
+    """The way the face looks, ``(3,)`` unit, for five ``hints (5, 3)`` in the working frame.
+
+    Halfway between the frame's z (square to the eyes and mouth) and the way the nose points
+    (from the middle of the eyes and mouth corners to the nose tip, square to x): on a human
+    face the two are 20 degrees apart; on a snout (a goat's) the nose points along it, to
+    where its lips are, and z up its forehead.
+    """
+    nose = hints[2] - hints[[0, 1, 3, 4]].mean(axis=0)
+    nose[0] = 0.0
+    nose /= max(float(np.linalg.norm(nose)), 1e-300)
+    forward = nose + np.array([0.0, 0.0, 1.0])
+    return forward / np.linalg.norm(forward)
+
+
 def template_landmarks(caster: SurfaceCaster, hints: np.ndarray, es: float) -> np.ndarray:
     """The template laid on the surface: ``(478, 3)`` points, caster coordinates.
 
     ``hints (5, 3)`` are the snapped hints in a frame with +Y up and +Z out of the face (the
     labeller's working frame, which :func:`hint_frame` sets). Each warped landmark goes where
-    a ray from in front of the face meets the surface, when that is within 0.3 eye distances
-    ``es`` of it (the front of a face); else to the closest surface point (a landmark on a
-    snout's side or beyond the silhouette).
+    a ray from in front of the face (:func:`face_forward`) meets the surface, when that is
+    within 0.3 eye distances ``es`` of it (the front of a face); else to the closest surface
+    point (a landmark on a snout's side or beyond the silhouette).
     """
     warped = warp_template(hints)
-    origins = warped + np.array([0.0, 0.0, 2.0 * es])
-    hits = caster.cast(origins, np.broadcast_to(np.array([0.0, 0.0, -1.0]), origins.shape))
+    forward = face_forward(hints)
+    origins = warped + forward * (2.0 * es)
+    hits = caster.cast(origins, np.ascontiguousarray(np.broadcast_to(-forward, origins.shape)))
     closest, _, _ = caster.closest(warped)
     near = hits.hit & (np.linalg.norm(np.where(hits.hit[:, None], hits.point, np.inf) - warped,
                                       axis=1) < 0.3 * es)

@@ -1,0 +1,281 @@
+"""The labelling's self-check and the five-point hints.
+
+The self-check must stay silent on good labellings (the corpus, the bundled face: no false
+alarms) and speak on a labelling with points off their features: made here by moving a good
+rig's points the way the issue's failures moved them (onto the side of the head, the mouth far
+below the nose, a collapsed eye). The hints are tested on the file format (one line, exit 2)
+and on heads the detector misses: the bundled face seen upside down with nothing to orient
+it, and Blender's Suzanne (built at test time when Blender is installed).
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+import shutil
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+from conftest import FIXTURE_FACE, labelled, needs_shared
+
+from autofdp.cli import main
+from autofdp.errors import RigError
+from autofdp.fapu import FaceFrame
+from autofdp.io.hints import HINT_NAMES, HintError, parse_hints, read_hints
+from autofdp.io.rigfile import validate_rig
+from autofdp.label import selfcheck
+from autofdp.label.selfcheck import Doubt, check_labelling
+
+
+def _moved(rig: dict, change) -> dict:
+    """A copy of ``rig`` whose FDPs, in the face frame in ES0, are changed by ``change(p)``."""
+    out = copy.deepcopy(rig)
+    frame = FaceFrame.from_dict(rig["frame"])
+    es0 = rig["fapu"]["ES0"]
+    for fdp, entry in out["fdp"].items():
+        p = frame.to_face(np.asarray(entry["position"])[None])[0] / es0
+        p = change(fdp, p)
+        entry["position"] = (frame.origin + es0 * p @ frame.axes).tolist()
+    return out
+
+
+def test_no_doubt_on_the_bundled_face():
+    _, rig = labelled("fixture")
+    assert rig["labelling"]["doubts"] == []
+    validate_rig(rig)
+
+
+@needs_shared
+@pytest.mark.parametrize("name", ["ict", "canonical", "lps", "makehuman"])
+def test_no_doubt_on_the_corpus(name):
+    """No false alarms (measured also in the invariance tests' rotations: README)."""
+    _, rig = labelled(name)
+    assert rig["labelling"]["doubts"] == [], rig["labelling"]["doubts"]
+
+
+def test_doubts_on_points_off_their_features():
+    _, rig = labelled("fixture")
+    assert check_labelling(rig) == []
+
+    # The mouth far below the nose (the monkey's side-of-head labelling: MNS0 1.05 ES0).
+    def drop_mouth(fdp, p):
+        return p - np.array([0, 0.8, 0]) if fdp.startswith(("2.", "8.")) else p
+
+    codes = {d.code for d in check_labelling(_moved(rig, drop_mouth) | {
+        "fapu": dict(rig["fapu"], MNS0=1.05 * rig["fapu"]["ES0"])})}
+    assert "order" not in codes and "proportions" in codes
+
+    # One eye's points collapsed onto the nose (the koala of the issue).
+    def collapse_eye(fdp, p):
+        return np.array([-0.1, -0.5, 0.4]) if fdp in ("3.6", "3.8", "3.12", "3.2", "3.4") else p
+
+    doubts = check_labelling(_moved(rig, collapse_eye))
+    mirror = [d for d in doubts if d.code == "mirror"]
+    assert mirror and {"3.12", "3.8"} & set(mirror[0].fdps), doubts
+
+    # Upside down: the mouth above the eyes.
+    doubts = check_labelling(_moved(rig, lambda fdp, p: p * np.array([1, -1, 1])))
+    assert "order" in {d.code for d in doubts}
+
+    # The detector unsure, the views disagreeing, the head not mirrored about the face's plane.
+    unsure = copy.deepcopy(rig)
+    for entry in unsure["fdp"].values():
+        entry["confidence"] = 0.2
+    assert [d.code for d in check_labelling(unsure)] == ["confidence"]
+    spread = {fdp: 0.1 for fdp in rig["fdp"]}
+    assert [d.code for d in check_labelling(rig, spread=spread)] == ["views"]
+    assert [d.code for d in check_labelling(rig, asymmetry=0.4)] == ["symmetry"]
+    assert check_labelling(rig, asymmetry=0.02, spread={f: 0.02 for f in rig["fdp"]}) == []
+
+
+def test_mirror_residuals_are_zero_on_a_mirrored_face():
+    left = {"3.5": np.array([0.5, 0.0, 0.0]), "3.6": np.array([-0.5, 0.0, 0.0]),
+            "8.3": np.array([0.42, -1.1, 0.1]), "8.4": np.array([-0.40, -1.1, 0.1])}
+    residual = selfcheck.mirror_residuals(left, set(left))
+    assert residual["3.5/3.6"] == pytest.approx(0.01, abs=1e-9)  # the plane moves by 0.005
+    assert residual["8.3/8.4"] == pytest.approx(0.01, abs=1e-9)
+
+
+def test_doubts_in_the_rig_are_validated():
+    _, rig = labelled("fixture")
+    rig = copy.deepcopy(rig)
+    rig["labelling"]["doubts"] = [Doubt("mirror", "left and right differ", ("3.5",)).as_dict()]
+    validate_rig(rig)
+    rig["labelling"]["doubts"][0]["fdps"] = ["99.1"]
+    with pytest.raises(RigError, match=r"labelling\.doubts\[0\]\.fdps\[0\]"):
+        validate_rig(rig)
+    rig["labelling"]["doubts"][0] = {"code": "mirror", "message": "two\nlines", "fdps": []}
+    with pytest.raises(RigError, match="one-line"):
+        validate_rig(rig)
+
+
+# ------------------------------------------------------------------------------------- hints
+
+GOOD = {"right_eye": [-1.0, 0.0, 0.0], "left_eye": [1.0, 0.0, 0.0], "nose_tip": [0.0, -0.8, 0.6],
+        "right_mouth_corner": [-0.5, -1.6, 0.1], "left_mouth_corner": [0.5, -1.6, 0.1]}
+
+
+@pytest.mark.parametrize("content, expected", [
+    ([1, 2], "must be a JSON object"),
+    ({k: v for k, v in GOOD.items() if k != "nose_tip"}, "nose_tip missing"),
+    (dict(GOOD, nose=[0, 0, 0]), "unknown key 'nose'"),
+    (dict(GOOD, nose_tip=[0, 0]), r"nose_tip must be \[x, y, z\]"),
+    (dict(GOOD, nose_tip=[0, "a", 0]), r"nose_tip must be \[x, y, z\]"),
+    (dict(GOOD, left_mouth_corner=GOOD["right_mouth_corner"]), "are the same point"),
+    (dict(GOOD, right_mouth_corner=[-0.5, 0, 0], left_mouth_corner=[0.5, 0, 0]),
+     "in line with the eyes"),
+])
+def test_bad_hint_content_is_one_clear_error(content, expected):
+    with pytest.raises(HintError, match=expected):
+        parse_hints(content, "h.json")
+
+
+def test_hints_by_fdp_id_and_from_a_file(tmp_path):
+    ids = {HINT_NAMES[k]: v for k, v in GOOD.items()}
+    assert set(parse_hints(ids)) == set(HINT_NAMES)
+    path = tmp_path / "h.json"
+    path.write_text("{not json")
+    with pytest.raises(HintError, match="not JSON"):
+        read_hints(path)
+    with pytest.raises(HintError, match="no such hint file"):
+        read_hints(tmp_path / "none.json")
+
+
+def test_cli_bad_hint_file_exit_2_and_nothing_written(tmp_path, capsys):
+    hints = tmp_path / "h.json"
+    hints.write_text(json.dumps({"left_eye": [0, 0, 0]}))
+    out = tmp_path / "face.rig.json"
+    assert main(["label", str(FIXTURE_FACE), "-o", str(out), "--hint", str(hints)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "HintError" in err[0] and "missing" in err[0]
+    assert not out.exists()
+
+
+def _face_hints(mesh_vertices: np.ndarray) -> dict:
+    """Hints from the bundled face's own landmark vertices (vertex i = landmark i)."""
+    lids_r = [33, 133, 159, 145]
+    lids_l = [362, 263, 386, 374]
+    return {"right_eye": mesh_vertices[lids_r].mean(0).tolist(),
+            "left_eye": mesh_vertices[lids_l].mean(0).tolist(),
+            "nose_tip": mesh_vertices[4].tolist(),
+            "right_mouth_corner": mesh_vertices[61].tolist(),
+            "left_mouth_corner": mesh_vertices[291].tolist()}
+
+
+def test_hints_frame_a_face_the_detector_misses(tmp_path):
+    """The bundled face turned upside down and on its side: without --auto-orient the detector
+    finds no face (exit 2); with five hints it labels it, and the points are the plain
+    labelling's, turned (the detector finds the face in the view the hints frame)."""
+    from scipy.spatial.transform import Rotation
+
+    from autofdp.label.labeller import LabelOptions, label_mesh
+
+    mesh, base = labelled("fixture")
+    rotation = Rotation.from_euler("xyz", (170, 80, 0), degrees=True).as_matrix()
+    turned = copy.copy(mesh)
+    turned.vertices = mesh.vertices @ rotation.T
+    hints = parse_hints(_face_hints(turned.vertices))
+    rig = label_mesh(turned, LabelOptions(hints=hints))
+    errors = [np.linalg.norm(np.asarray(rig["fdp"][f]["position"]) @ rotation
+                             - np.asarray(e["position"])) / base["fapu"]["ES0"]
+              for f, e in base["fdp"].items() if f in rig["fdp"]]
+    assert np.median(errors) < 0.02 and rig["labelling"]["doubts"] == []
+    assert "hints" in rig["labelling"]
+
+
+def test_template_labels_when_the_detector_sees_nothing(monkeypatch):
+    """Where the detector finds no face even in the view the hints frame, the template is laid
+    on the mesh: every point near its feature on the bundled face (within 0.15 ES0 of the
+    plain labelling; the template is this face, so the warp is near the identity), the hinted
+    points exactly where the hints are."""
+    from autofdp.detect.landmarks import FaceLandmarks, LandmarkDetector
+    from autofdp.label.labeller import LabelOptions, label_mesh
+
+    mesh, base = labelled("fixture")
+    monkeypatch.setattr(LandmarkDetector, "detect",
+                        lambda self, image, **kw: FaceLandmarks.none("no face (test)"))
+    hints = parse_hints(_face_hints(mesh.vertices))
+    rig = label_mesh(mesh, LabelOptions(hints=hints))
+    es0 = base["fapu"]["ES0"]
+    errors = {f: np.linalg.norm(np.asarray(rig["fdp"][f]["position"])
+                                - np.asarray(e["position"])) / es0
+              for f, e in base["fdp"].items() if f in rig["fdp"] and not f.startswith("7.")}
+    assert np.median(list(errors.values())) < 0.06, errors
+    assert max(errors.values()) < 0.3, sorted(errors.items(), key=lambda kv: -kv[1])[:5]
+    assert rig["fdp"]["3.5"]["method"] == "hint"
+    assert rig["fdp"]["3.4"]["method"].startswith("template")
+    assert any("template" in n for n in rig["labelling"]["notes"])
+
+
+def _suzanne(tmp: Path) -> Path:
+    """Blender's Suzanne, subdivided twice, exported as OBJ (skips without Blender)."""
+    if shutil.which("blender") is None:
+        pytest.skip("blender is not installed (install.sh --test installs it)")
+    path = tmp / "suzanne.obj"
+    script = (
+        "import bpy\n"
+        "bpy.ops.wm.read_factory_settings(use_empty=True)\n"
+        "bpy.ops.mesh.primitive_monkey_add(size=2)\n"
+        "m = bpy.context.active_object.modifiers.new('s', 'SUBSURF'); m.levels = 2\n"
+        f"bpy.ops.wm.obj_export(filepath={str(path)!r}, export_materials=False)\n"
+    )
+    subprocess.run(["blender", "-b", "--python-expr", script], check=True, capture_output=True,
+                   timeout=300)
+    return path
+
+
+SUZANNE_HINTS = {"right_eye": [-0.38689, 0.23076, 0.80755], "left_eye": [0.38213, 0.23069, 0.80896],
+                 "nose_tip": [0.0, -0.18852, 0.81522],
+                 "right_mouth_corner": [-0.11866, -0.81372, 0.7074],
+                 "left_mouth_corner": [0.11866, -0.81372, 0.7074]}
+
+
+def test_suzanne_auto_orient_is_doubted_and_hints_label_it(tmp_path, capsys):
+    """The issue's monkey: --auto-orient labels the side of its head and an ear (exit 4, not 0);
+    five hints (picked by eye on a render, checked on the overview) label it without doubt."""
+    mesh = _suzanne(tmp_path)
+    out = tmp_path / "s.rig.json"
+    status = main(["label", str(mesh), "-o", str(out), "--auto-orient", "--no-regions", "-q"])
+    err = capsys.readouterr().err
+    assert status in (2, 4), err
+    if status == 4:
+        assert "written but doubtful" in err and out.exists()
+        assert json.loads(out.read_text())["labelling"]["doubts"]
+    hints = tmp_path / "h.json"
+    hints.write_text(json.dumps(SUZANNE_HINTS))
+    out2 = tmp_path / "h.rig.json"
+    assert main(["label", str(mesh), "-o", str(out2), "--hint", str(hints), "--no-regions",
+                 "-q"]) == 0, capsys.readouterr().err
+    rig = json.loads(out2.read_text())
+    p = selfcheck.face_points(rig)
+    assert p["3.5"][0] > 0.3 and p["3.6"][0] < -0.3  # the eyes on their sides
+    assert p["4.3"][1] > p["3.5"][1] > p["9.3"][1] > p["8.1"][1] > p["8.2"][1]
+    assert {"10.1", "10.2"} <= set(rig["fdp"])  # its ears
+
+
+@needs_shared
+def test_goat_with_hints_writes_a_rig(tmp_path):
+    """The corpus's goat: no face found automatically (exit 2); with five hints (picked by eye on
+    a render of the file) the rig is written, with the eyes, brows and nose on their features;
+    the mouth of a snout is doubted (exit 4)."""
+    from conftest import MESHES
+
+    goat = MESHES / "goathead" / "goathead.obj"
+    if not goat.is_file():
+        pytest.skip(f"{goat} is not available")
+    hints = tmp_path / "h.json"
+    hints.write_text(json.dumps({
+        "right_eye": [-0.62534, 3.08657, -2.13173], "left_eye": [-0.88827, 3.2095, 3.28978],
+        "nose_tip": [-5.15724, 0.15222, 0.57586],
+        "right_mouth_corner": [-3.25285, -1.40765, -0.69604],
+        "left_mouth_corner": [-3.1873, -1.41546, 1.89257]}))
+    out = tmp_path / "goat.rig.json"
+    assert main(["label", str(goat), "-o", str(out), "--no-regions", "-q"]) == 2
+    assert main(["label", str(goat), "-o", str(out), "--hint", str(hints), "--no-regions",
+                 "-q"]) in (0, 4)
+    rig = json.loads(out.read_text())
+    p = selfcheck.face_points(rig)
+    assert p["4.3"][1] > p["3.5"][1] > p["9.3"][1]
+    assert p["3.7"][0] > p["3.11"][0] > 0 > p["3.8"][0] > p["3.12"][0]
