@@ -165,9 +165,9 @@ def _face_hints(mesh_vertices: np.ndarray) -> dict:
 
 
 def test_hints_frame_a_face_the_detector_misses(tmp_path):
-    """The bundled face turned upside down and on its side: without --auto-orient the detector
-    finds no face (exit 2); with five hints it labels it, and the points are the plain
-    labelling's, turned (the detector finds the face in the view the hints frame)."""
+    """The bundled face turned upside down and on its side, with nothing else to orient it: five
+    hints frame it, and the points are the plain labelling's, turned (the detector finds the
+    face in the view the hints frame)."""
     from scipy.spatial.transform import Rotation
 
     from autofdp.label.labeller import LabelOptions, label_mesh
