@@ -194,10 +194,16 @@ def test_ict_eyeballs_head_and_jaw():
     jw[jaw["vertices"]] = jaw["weights"]
     upper = info["sets"]["upper lip"]
     lower = info["sets"]["lower lip"]
-    # The upper lip stays; only next to the corners, which stretch between the jaws, does it
-    # take a trace of the turn (5 %: a tenth of the corners' own half).
-    assert np.median(jw[upper]) == 0 and jw[upper].max() < 0.05
-    assert np.median(jw[lower]) > 0.9
+    # The upper lip stays in the middle half of the mouth; towards the corners, which stretch
+    # between the jaws, it takes less than a third of the turn.
+    x = frame.to_face(vertices[upper])[:, 0]
+    half_width = 0.5 * rig["fapu"]["MW0"]
+    assert (jw[upper[np.abs(x) < 0.5 * half_width]] == 0).all()
+    assert jw[upper].max() < 1 / 3
+    # The lower lip turns with the jaw, fully in the middle half and less towards the corners.
+    x = frame.to_face(vertices[lower])[:, 0]
+    assert jw[lower[np.abs(x) < 0.5 * half_width]].min() > 0.9
+    assert np.median(jw[lower]) > 0.8
 
 
 @needs_corpus

@@ -21,7 +21,7 @@ from autofdp.geometry.geodesic import GeodesicSolver
 from autofdp.resources import fdp_points, read_table
 from autofdp.rig.assemble import animation_data, rebuild_fdp
 from autofdp.rig.falloff import falloff_weights
-from autofdp.rig.regions import BARRIERS, RegionBuilder, default_radius
+from autofdp.rig.regions import BARRIERS, RegionBuilder, default_radius, reach_factors
 
 SHARED = Path(__file__).resolve().parents[1].parent / "shared"
 CORPUS = SHARED / "corpus" / "meshes"
@@ -440,10 +440,12 @@ def test_regions_stay_on_their_component_and_weights_are_valid(name):
         assert region.vertices[0] == region.vertex and region.weights[0] == 1.0
         assert (region.weights > 0).all() and (region.weights <= 1).all(), fdp
         assert (np.unique(labels[region.vertices]) == labels[region.vertex]).all(), fdp
-        assert region.distances.max() <= region.radius
-        # Barriers only ever lower a weight below the falloff of the distance (D_max <= radius,
-        # so the falloff with the radius is an upper bound).
-        bound = falloff_weights(region.distances, region.radius, region.falloff)
+        # A region reaches its radius, farther straight up or down by its reach factors.
+        reach = region.radius * max(1.0, *reach_factors(fdp))
+        assert region.distances.max() <= reach
+        # Barriers only ever lower a weight below the falloff of the distance (D_max <= reach,
+        # so the falloff with the reach is an upper bound).
+        bound = falloff_weights(region.distances, reach, region.falloff)
         assert (region.weights[1:] <= bound[1:] + 1e-12).all(), fdp
 
 

@@ -130,7 +130,8 @@ class Region:
     vertex : int
         The FDP's file-order vertex.
     radius : float
-        Geodesic radius the region was grown to, mesh units.
+        Geodesic radius the region was grown to, mesh units (times :func:`reach_factors`
+        straight above and below the FDP).
     falloff : str
         ``"linear"`` or ``"cosine"``.
     vertices : (k,) int64
@@ -186,9 +187,35 @@ class Barrier:
 
 
 @cache
-def _radii_table() -> dict[str, tuple[float, str]]:
+def _radii_table() -> dict[str, tuple[float, str, float, float]]:
     rows = read_table("region_radii.csv")
-    return {row["key"]: (float(row["radius"]), row["unit"]) for row in rows}
+    return {row["key"]: (float(row["radius"]), row["unit"], float(row.get("up") or 1.0),
+                         float(row.get("down") or 1.0)) for row in rows}
+
+
+def _radius_row(fdp_id: str) -> tuple[float, str, float, float]:
+    table = _radii_table()
+    key = fdp_id if fdp_id in table else fdp_id.split(".")[0]
+    if key not in table:
+        raise KeyError(f"no region radius for feature point {fdp_id} in region_radii.csv")
+    return table[key]
+
+
+def reach_factors(fdp_id: str) -> tuple[float, float]:
+    """How much farther than its radius a region reaches straight up and straight down.
+
+    Muscles pull skin over a sheet, not a disc: the lower lip's depressor drags the chin skin
+    below the lip, hardly the upper lip. ``region_radii.csv``'s ``up`` and ``down`` columns
+    scale the radius for a vertex straight above (below) the FDP in the face frame; in between
+    the scale blends with the sine of the direction's elevation (1 sideways).
+
+    Returns
+    -------
+    (up, down) : tuple of float
+        Multipliers of the radius, 1 when the table gives none.
+    """
+    _, _, up, down = _radius_row(fdp_id)
+    return up, down
 
 
 def default_radius(fdp_id: str, fapu: Mapping[str, float]) -> float:
@@ -206,11 +233,7 @@ def default_radius(fdp_id: str, fapu: Mapping[str, float]) -> float:
     KeyError
         If neither the point nor its group has a radius in ``region_radii.csv``.
     """
-    table = _radii_table()
-    key = fdp_id if fdp_id in table else fdp_id.split(".")[0]
-    if key not in table:
-        raise KeyError(f"no region radius for feature point {fdp_id} in region_radii.csv")
-    radius, unit = table[key]
+    radius, unit, _, _ = _radius_row(fdp_id)
     return radius * float(fapu[unit])
 
 
@@ -552,13 +575,20 @@ class RegionBuilder:
             radius = default_radius(fdp_id, self.fapu)
         if not radius > 0:
             raise ValueError(f"radius must be positive, got {radius} for {fdp_id}")
+        up, down = reach_factors(fdp_id) if has_default_radius(fdp_id) else (1.0, 1.0)
+        reach = radius * max(1.0, up, down)
         # An FDP snapped to a part off the skin drags the skin under it too (see skin_vertex).
         dist = self.cut_solver.distance(np.unique([vertex, self.skin_vertex(fdp_id)]),
-                                        max_distance=radius)
-        ids = np.flatnonzero(dist <= radius)
+                                        max_distance=reach)
+        ids = np.flatnonzero(dist <= reach)
         d = dist[ids]
-        d_max = float(d.max()) if len(d) else 0.0
-        weights = falloff_weights(d, d_max, self.falloff) * self.side_factor(fdp_id, ids)
+        if up == down == 1.0:
+            d_max = float(d.max()) if len(d) else 0.0
+            weights = falloff_weights(d, d_max, self.falloff)
+        else:
+            weights = falloff_weights(d / self._directional_radius(vertex, ids, d, radius,
+                                                                   up, down), 1.0, self.falloff)
+        weights = weights * self.side_factor(fdp_id, ids)
         # The FDP itself moves by exactly the FAP's amount.
         weights[ids == vertex] = 1.0
         keep = weights > 0
@@ -567,6 +597,15 @@ class RegionBuilder:
         return Region(fdp=fdp_id, vertex=vertex, radius=float(radius), falloff=self.falloff,
                       vertices=ids[order].astype(np.int64), distances=d[order].astype(np.float64),
                       weights=weights[order].astype(np.float64))
+
+    def _directional_radius(self, vertex: int, ids: np.ndarray, distances: np.ndarray,
+                            radius: float, up: float, down: float) -> np.ndarray:
+        """``(k,)`` radius toward each of ``ids``: ``radius`` scaled by :func:`reach_factors`."""
+        rise = self.face_coords[ids, 1] - self.face_coords[vertex, 1]
+        with np.errstate(invalid="ignore", divide="ignore"):
+            sine = np.clip(np.nan_to_num(rise / distances), -1.0, 1.0)
+        scale = 1.0 + (up - 1.0) * np.maximum(sine, 0.0) + (down - 1.0) * np.maximum(-sine, 0.0)
+        return radius * scale
 
     def region_fdps(self) -> list[str]:
         """The labelled FDPs that get a region: those with a radius (the FAP-driving points)."""

@@ -254,8 +254,10 @@ def _jaw_rate(chin: np.ndarray, mns0: float) -> float:
 
 #: How far from the lips (MW0, geodesic) the jaw's weight is the harmonic fill between the lips.
 MOUTH_REACH = 0.5
-#: The upper lip's height, MW0 (lips about 8-10 mm high, MW0 about 50 mm).
-UPPER_LIP_HEIGHT = 0.2
+#: A lip's height, MW0 (lips about 8-10 mm high, MW0 about 50 mm).
+LIP_HEIGHT = 0.2
+#: The fraction of each half of the mouth, at the corner's end, where neither lip is held.
+LIP_CORNER_FREE = 0.25
 
 
 def jaw_around_mouth(builder: RegionBuilder, lips: Barrier, plane_weights: np.ndarray
@@ -285,21 +287,30 @@ def jaw_around_mouth(builder: RegionBuilder, lips: Barrier, plane_weights: np.nd
     values = np.asarray(plane_weights, np.float64)[rep].copy()
     near = np.minimum(lips.upper_distance, lips.lower_distance) < \
         MOUTH_REACH * builder.fapu["MW0"]
-    # The lower side of the cut between the corners only: past them (the cut's extension)
-    # the skin is free to stretch.
-    between = lips.cut_edges[np.isin(lips.cut_edges[:, 0], lips.path), 1]
-    lower = np.unique(rep[np.concatenate([between, lips.lower_path,
-                                          [builder.skin_vertex(i) for i in lips.lower]]
-                                         ).astype(np.int64)])
-    upper = np.unique(rep[np.concatenate([lips.path, [builder.skin_vertex(i)
-                                                      for i in lips.upper]]).astype(np.int64)])
-    # The upper lip itself (nearer its own edge than the lower lip's, within UPPER_LIP_HEIGHT
-    # of it, between the corners) stays: the mouth opens from corner to corner.
+    # Both lips are held (lower 1, upper 0) in the middle of the mouth only: towards each
+    # corner they are free, so the two sides of the cut meet smoothly at its end instead of
+    # a still vertex beside a moving one.
     face_x = builder.face_coords[:, 0]
-    inside = (face_x > face_x[lips.path].min()) & (face_x < face_x[lips.path].max())
-    lip = inside & (lips.upper_distance < lips.lower_distance) & \
-        (lips.upper_distance < UPPER_LIP_HEIGHT * builder.fapu["MW0"])
-    upper = np.setdiff1d(np.union1d(upper, rep[np.flatnonzero(lip)]), lower)
+    xa, xb = face_x[lips.path].min(), face_x[lips.path].max()
+    half = 0.5 * (xb - xa) * (1.0 - LIP_CORNER_FREE)
+    middle = np.abs(face_x - 0.5 * (xa + xb)) < half
+    # Each lip: nearer its own edge than the other's, within LIP_HEIGHT of it.
+    height = LIP_HEIGHT * builder.fapu["MW0"]
+    # Which side of the mouth line a vertex is on, in the face frame: the race alone can hand
+    # a vertex by the corner, through the mouth, to the other lip.
+    order = np.argsort(face_x[lips.path], kind="stable")
+    line_y = np.interp(face_x, face_x[lips.path][order], builder.face_coords[lips.path, 1][order])
+    above = builder.face_coords[:, 1] >= line_y
+    upper_lip = middle & above & (lips.upper_distance < lips.lower_distance) & \
+        (lips.upper_distance < height)
+    lower_lip = middle & ~above & (lips.lower_distance < lips.upper_distance) & \
+        (lips.lower_distance < height)
+    upper = np.unique(rep[np.concatenate([lips.path[middle[lips.path]],
+                                          np.flatnonzero(upper_lip)]).astype(np.int64)])
+    # The lower lip's edge (the cut's lower side and the lower contour) and body.
+    edge = np.concatenate([lips.cut_edges[:, 1], lips.lower_path]).astype(np.int64)
+    lower = np.unique(rep[np.concatenate([edge[middle[edge]], np.flatnonzero(lower_lip)])])
+    upper = np.setdiff1d(upper, lower)
     free = near & (builder.labels == builder.skin) & (np.arange(len(rep)) == rep)
     free[lower] = False
     free[upper] = False
@@ -406,9 +417,9 @@ LIDS = {
 #: out, in ES0: the top lid moves up to its crease (8-10 mm over 63), the skin above stays; the
 #: bottom lid down to where it meets the cheek.
 LID_REACH = {"upper": 0.2, "lower": 0.2}
-#: The lid margin travels together between its corners; its motion fades to the corners over
-#: this fraction of the eye's width at each end.
-LID_CORNER_FADE = 0.1
+#: The lid margin travels together between its corners; past each corner its motion fades out
+#: over this fraction of the eye's width (the skin beside the corner folds with the lid).
+LID_CORNER_FADE = 0.15
 #: Eyeball radius in ES0 where the mesh has no eyeball to measure (an adult's 12 mm over 63 mm).
 EYEBALL_RADIUS_ESTIMATE = 0.19
 
@@ -448,7 +459,8 @@ def lid_rotations(builder: RegionBuilder, rig: Mapping, eyeball_centers: Mapping
         c_face = frame.to_face(center[None])[0]
         xa, xb = sorted(face[builder.fdp_vertex(c), 0] for c in corners)
         t = (face[:, 0] - xa) / max(xb - xa, 1e-30)
-        along = smoothstep(t / LID_CORNER_FADE) * smoothstep((1.0 - t) / LID_CORNER_FADE)
+        along = smoothstep((t + LID_CORNER_FADE) / LID_CORNER_FADE) * \
+            smoothstep((1.0 + LID_CORNER_FADE - t) / LID_CORNER_FADE)
         for fap, point, which, factor in ((up_fap, up_fdp, "upper", barrier.upper_factor),
                                           (low_fap, low_fdp, "lower", barrier.lower_factor)):
             reach = LID_REACH[which] * es0
