@@ -4,8 +4,9 @@
 
 Sections: labelling time per corpus mesh (target: ICT head <= 5 s), regions and FaceDefTables
 (ICT <= 2 s, a 300k-vertex copy <= 20 s), deformation frames/s against the memory bound
-(>= 2,000 frames/s, within 3x of the bound) and rendering at 640x480 (>= 25 frames/s), all on
-the real ICT rig. Speed targets live here, not in timed tests. Needs ../shared for the corpus.
+(>= 2,000 frames/s, within 3x of the bound), the ARKit GLB export (seconds, MB) and rendering
+at 640x480 (>= 25 frames/s), all on the real ICT rig. Speed targets live here, not in timed
+tests. Needs ../shared for the corpus.
 """
 
 from __future__ import annotations
@@ -91,6 +92,9 @@ def main(argv: list[str] | None = None) -> int:
         import bench_animate
 
         figures.update({f"animate_{k}": v for k, v in bench_animate.run(mesh, full).items()})
+        import bench_export
+
+        figures.update({f"export_{k}": v for k, v in bench_export.run(mesh, full).items()})
         import bench_render
 
         figures.update({f"render_{k}": v for k, v in bench_render.run().items()})

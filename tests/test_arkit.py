@@ -12,7 +12,7 @@ import numpy as np
 import pygltflib
 import pytest
 from conftest import FIXTURE_FACE, REPO
-from test_exports import sphere_mesh, synthetic_rig
+from test_exports import decoded, sphere_mesh, synthetic_rig
 from test_fap_glb_robustness import _validator, khronos_errors
 
 from autofdp.animate.arkit import (
@@ -226,11 +226,59 @@ def test_round_trip_through_a_fap_file_keeps_every_coefficient(tmp_path):
 
 
 def test_head_and_eyes_go_to_their_faps():
+    """Radians to AU, mirrored: -HeadYaw -> 49, HeadPitch -> 48, -LeftEyeYaw -> 24 (r_)."""
     take = read_live_link(TAKE)
     stream = take_to_stream(take)
-    np.testing.assert_allclose(stream.values[:, 49], np.round(take.angles[:, 0] * 1e5))
-    np.testing.assert_allclose(stream.values[:, 23], np.round(take.angles[:, 3] * 1e5))
+    np.testing.assert_allclose(stream.values[:, 49], np.round(-take.angles[:, 0] * 1e5))
+    np.testing.assert_allclose(stream.values[:, 48], np.round(take.angles[:, 1] * 1e5))
+    np.testing.assert_allclose(stream.values[:, 24], np.round(-take.angles[:, 3] * 1e5))
+    np.testing.assert_allclose(stream.values[:, 25], np.round(take.angles[:, 7] * 1e5))
     assert stream.mask[:, [3, 23, 48, 49, 50]].all()
+
+
+def _one_row_take(tmp_path: Path, weights: dict, angles: dict) -> Path:
+    """A two-row take (the same row twice) with the given columns set, the rest 0."""
+    cells = {name: 0.0 for name in LIVE_LINK_COLUMNS[2:]} | weights | angles
+    row = ",".join(f"{cells[n]:.6f}" for n in LIVE_LINK_COLUMNS[2:])
+    path = tmp_path / "real.csv"
+    path.write_text(",".join(LIVE_LINK_COLUMNS) + "\n" + f"00:00:01:00.000,61,{row}\n"
+                    + f"00:00:01:01.000,61,{row}\n")
+    return path
+
+
+#: Rows of real Live Link Face takes (the README's sources): eye weights and the app's angles.
+REAL_ROWS = {
+    # S07-001.csv: a look toward the weights' Left (its left eye out, its right eye in).
+    "look to the left": ({"EyeLookOutLeft": 0.100, "EyeLookInRight": 0.212,
+                          "EyeLookUpLeft": 0.379, "EyeLookUpRight": 0.377},
+                         {"LeftEyeYaw": -0.1243, "RightEyeYaw": -0.0603,
+                          "LeftEyePitch": -0.1656, "RightEyePitch": -0.1656}),
+    # facial.csv: an extreme look the same way, the weights at about 1.
+    "extreme look": ({"EyeLookOutLeft": 0.988, "EyeLookInRight": 1.0,
+                      "EyeLookUpLeft": 0.667, "EyeLookUpRight": 0.649},
+                     {"LeftEyeYaw": -0.6141, "RightEyeYaw": -0.5754,
+                      "LeftEyePitch": -0.3488, "RightEyePitch": -0.3488}),
+    # alex_rom_3.csv: eyes converging on the phone, looking down.
+    "converge and down": ({"EyeLookInLeft": 0.0557, "EyeLookInRight": 0.0519,
+                           "EyeLookDownLeft": 0.280, "EyeLookDownRight": 0.280},
+                          {"LeftEyeYaw": -0.0313, "RightEyeYaw": 0.0335,
+                           "LeftEyePitch": 0.1713, "RightEyePitch": 0.1713}),
+}
+
+
+@pytest.mark.parametrize("case", sorted(REAL_ROWS))
+def test_real_takes_eye_angles_agree_with_their_weights(tmp_path, case):
+    """Read as radians and mirrored, a real take's eye angles turn each eyeball the way (and
+    about as far as) its own eyeLook* weights do through arkit.csv (30 degrees sideways at 1):
+    same sign, within a factor of 2 (ARKit's weights are not linear in the angle). Read as
+    named (LeftEyeYaw -> l_ eyeball) or as half-turns the sideways cases fail."""
+    weights, angles = REAL_ROWS[case]
+    take = read_live_link(_one_row_take(tmp_path, weights, angles))
+    from_angles = take_to_stream(take).values[0, 23:27]
+    from_weights = (take.weights @ arkit_matrix())[0, 23:27]
+    for fap, a, w in zip((23, 24, 25, 26), from_angles, from_weights, strict=True):
+        if abs(w) > 3000:  # below 1.7 degrees the trackers' noise decides the sign
+            assert np.sign(a) == np.sign(w) and 0.5 < a / w < 2, (fap, a, w)
 
 
 # --- targets and the GLB ---------------------------------------------------------------------
@@ -269,6 +317,69 @@ def test_glb_names_counts_and_normals(sphere):
     assert moved == pytest.approx(1.5 * rig["fapu"]["MNS0"] * motion, rel=1e-4)  # 1536 MNS
 
 
+def _targets(data: bytes) -> tuple[pygltflib.GLTF2, list[dict[str, np.ndarray]]]:
+    gltf = pygltflib.GLTF2.load_from_bytes(data)
+    (primitive,) = gltf.meshes[0].primitives
+    return gltf, [{k: decoded(gltf, v) for k, v in t.items()} for t in primitive.targets]
+
+
+def test_sparse_targets_hold_exactly_the_dense_ones(sphere):
+    """Sparse accessors lose nothing: every target (positions and normals) decodes to the dense
+    file's values bit for bit, and the file is smaller."""
+    mesh, rig = sphere
+    targets = build_targets(mesh.vertices, rig, ("arkit", "visemes", "faps"))
+    dense = build_target_glb(mesh, targets.names, targets.displacements, sparse=False)
+    sparse = build_target_glb(mesh, targets.names, targets.displacements)
+    gltf, sparse_targets = _targets(sparse)
+    _, dense_targets = _targets(dense)
+    for name, a, b in zip(targets.names, sparse_targets, dense_targets, strict=True):
+        for attribute in ("POSITION", "NORMAL"):
+            np.testing.assert_array_equal(a[attribute], b[attribute], err_msg=name)
+    kinds = [gltf.accessors[i].sparse is not None
+             for t in gltf.meshes[0].primitives[0].targets for i in t.values()]
+    assert any(kinds) and len(sparse) < len(dense)
+    np.testing.assert_array_equal(sparse_targets[ARKIT_NAMES.index("jawOpen")]["POSITION"],
+                                  targets.displacements[ARKIT_NAMES.index("jawOpen")])
+
+
+def test_sparse_only_where_smaller():
+    """Dense when most vertices move (sparse's index would make it larger), sparse with one
+    listed vertex for a target that moves nothing (glTF requires sparse.count >= 1)."""
+    from autofdp.animate.gltf import _Blob
+
+    gltf = pygltflib.GLTF2()
+    blob = _Blob(gltf)
+    moving = np.ones((100, 3), np.float32)
+    moving[:10] = 0  # 90 % move: 90 * 14 bytes > 100 * 12
+    few = np.zeros((100, 3), np.float32)
+    few[[3, 50]] = 1.0
+    acc = [gltf.accessors[blob.morph_accessor(a, bounds=True)]
+           for a in (moving, few, np.zeros((100, 3), np.float32))]
+    gltf.buffers.append(pygltflib.Buffer(byteLength=blob.size))
+    gltf.set_binary_blob(blob.bytes())
+    assert acc[0].sparse is None and acc[1].sparse.count == 2 and acc[2].sparse.count == 1
+    for k, want in enumerate((moving, few, np.zeros((100, 3)))):
+        np.testing.assert_array_equal(decoded(gltf, gltf.accessors.index(acc[k])), want)
+    assert acc[1].min == [0.0, 0.0, 0.0] and acc[1].max == [1.0, 1.0, 1.0]
+
+
+def test_animation_glb_targets_are_sparse_and_exact(sphere):
+    """The FAP-animation GLB (build_glb) shares the writer: same targets, sparse or not."""
+    from autofdp.animate.deform import Deformer
+    from autofdp.animate.gltf import build_glb
+
+    mesh, rig = sphere
+    deformer = Deformer(mesh.vertices, rig)
+    values = np.zeros((3, 69))
+    values[:, 3] = [0, 300, 600]
+    args = (mesh, deformer, values, np.arange(3), 25.0)
+    _, a = _targets(build_glb(*args))
+    _, b = _targets(build_glb(*args, sparse=False))
+    assert len(a) == len(b) > 0
+    for x, y in zip(a, b, strict=True):
+        np.testing.assert_array_equal(x["POSITION"], y["POSITION"])
+
+
 def test_glb_passes_the_khronos_validator(tmp_path, sphere):
     if _validator() is None:
         pytest.skip("node or the npm package gltf-validator is not installed")
@@ -284,27 +395,46 @@ import bpy, json, sys
 import numpy
 if not hasattr(numpy, "bool"):
     numpy.bool = bool  # Debian 12's Blender 3.4.1 importer still calls np.bool (numpy >= 1.24)
-bpy.ops.wm.read_factory_settings(use_empty=True)
-bpy.ops.import_scene.gltf(filepath=sys.argv[-1])
-keys = [k.name for o in bpy.data.objects if o.type == "MESH" and o.data.shape_keys
-        for k in o.data.shape_keys.key_blocks]
-print("AUTOFDP_KEYS " + json.dumps(keys))
+for path in sys.argv[sys.argv.index("--") + 1:]:
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    bpy.ops.import_scene.gltf(filepath=path)
+    blocks = [k for o in bpy.data.objects if o.type == "MESH" and o.data.shape_keys
+              for k in o.data.shape_keys.key_blocks]
+    coords = {}
+    for k in blocks:
+        flat = numpy.zeros(3 * len(k.data))
+        k.data.foreach_get("co", flat)
+        coords[k.name] = flat.tolist()
+    print("AUTOFDP_KEYS " + json.dumps({"names": [k.name for k in blocks], "co": coords}))
 """
 
 
 @pytest.mark.skipif(shutil.which("blender") is None, reason="blender is not installed")
 def test_blender_imports_every_name_as_a_shape_key(tmp_path, sphere):
+    """All 67 names become shape keys, and the sparse file's shape keys are the dense file's
+    (every vertex of every key equal to float32 precision: Blender expands the sparse
+    accessors itself)."""
     mesh, rig = sphere
     targets = build_targets(mesh.vertices, rig)
-    path = tmp_path / "head.glb"
-    path.write_bytes(build_target_glb(mesh, targets.names, targets.displacements))
+    paths = [tmp_path / "sparse.glb", tmp_path / "dense.glb"]
+    paths[0].write_bytes(build_target_glb(mesh, targets.names, targets.displacements))
+    paths[1].write_bytes(build_target_glb(mesh, targets.names, targets.displacements,
+                                          sparse=False))
     script = tmp_path / "check.py"
     script.write_text(BLENDER_SCRIPT)
     done = subprocess.run(["blender", "-b", "--factory-startup", "--python", str(script), "--",
-                           str(path)], capture_output=True, text=True, timeout=300)
-    line = next((x for x in done.stdout.splitlines() if x.startswith("AUTOFDP_KEYS ")), None)
-    assert line is not None, done.stdout[-2000:] + done.stderr[-2000:]
-    assert json.loads(line.split(" ", 1)[1]) == ["Basis"] + list(ARKIT_NAMES + OCULUS_NAMES)
+                           *map(str, paths)], capture_output=True, text=True, timeout=300)
+    lines = [x for x in done.stdout.splitlines() if x.startswith("AUTOFDP_KEYS ")]
+    assert len(lines) == 2, done.stdout[-2000:] + done.stderr[-2000:]
+    sparse, dense = (json.loads(x.split(" ", 1)[1]) for x in lines)
+    assert sparse["names"] == ["Basis"] + list(ARKIT_NAMES + OCULUS_NAMES)
+    assert dense["names"] == sparse["names"]
+    for name in ("Basis", "jawOpen", "eyeBlinkLeft", "eyeLookOutLeft", "viseme_aa"):
+        np.testing.assert_allclose(sparse["co"][name], dense["co"][name], rtol=0, atol=1e-6,
+                                   err_msg=name)
+    jaw = np.reshape(sparse["co"]["jawOpen"], (-1, 3)) - np.reshape(sparse["co"]["Basis"],
+                                                                    (-1, 3))
+    assert np.abs(jaw).max() > 0.1  # the key moves (Blender's axes differ from glTF's)
 
 
 # --- the CLI ---------------------------------------------------------------------------------

@@ -183,13 +183,36 @@ def test_glb_morphs_reproduce_translations(mesh, rig) -> None:
     assert fap_label(3) == "fap03_open_jaw"
 
 
+_COMPONENTS = {pygltflib.FLOAT: np.float32, pygltflib.UNSIGNED_INT: np.uint32,
+               pygltflib.UNSIGNED_SHORT: np.uint16, pygltflib.UNSIGNED_BYTE: np.uint8}
+_WIDTH = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4}
+
+
+def decoded(gltf: pygltflib.GLTF2, index: int) -> np.ndarray:
+    """An accessor's values as a loader sees them: zeros or its bufferView, then ``sparse``
+    (glTF 2.0 section 3.6.2.3), written here apart from autofdp so a writer's slip fails."""
+    blob, acc = gltf.binary_blob(), gltf.accessors[index]
+    width, dtype = _WIDTH[acc.type], _COMPONENTS[acc.componentType]
+
+    def read(view: int, offset: int | None, count: int, kind, n: int) -> np.ndarray:
+        start = gltf.bufferViews[view].byteOffset + (offset or 0)
+        return np.frombuffer(blob, kind, count * n, start).reshape(count, n)
+
+    if acc.bufferView is None:
+        out = np.zeros((acc.count, width), dtype)
+    else:
+        out = read(acc.bufferView, acc.byteOffset, acc.count, dtype, width).copy()
+    if acc.sparse is not None:
+        sp = acc.sparse
+        rows = read(sp.indices.bufferView, sp.indices.byteOffset, sp.count,
+                    _COMPONENTS[sp.indices.componentType], 1)[:, 0]
+        assert np.all(np.diff(rows.astype(np.int64)) > 0)  # the specification's order
+        out[rows] = read(sp.values.bufferView, sp.values.byteOffset, sp.count, dtype, width)
+    return out
+
+
 def _accessor(gltf: pygltflib.GLTF2, index: int) -> np.ndarray:
-    acc = gltf.accessors[index]
-    view = gltf.bufferViews[acc.bufferView]
-    blob = gltf.binary_blob()
-    width = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4}[acc.type]
-    start = view.byteOffset + (acc.byteOffset or 0)
-    return np.frombuffer(blob, np.float32, acc.count * width, start)
+    return decoded(gltf, index).reshape(-1)
 
 
 def test_obj_sequence(tmp_path: Path, rig) -> None:

@@ -22,6 +22,13 @@ Layout of the file:
   ``rotation`` channel (LINEAR: glTF slerps quaternions) on the pivot node. Sampler times are
   ``frame_number / fps`` seconds, except where glTF cannot take them (negative, repeated or
   huge frame numbers: :func:`sampler_times`).
+
+Morph targets are **sparse accessors** (glTF 2.0 section 3.6.2.3) wherever that is smaller:
+only the vertices a target moves (value not exactly 0, so nothing is lost), each as a vertex
+index and its value; a target that moves most of the mesh stays dense. A face's FAP or ARKit
+target moves a small part of the head (the ICT head's 67 ARKit and viseme targets: 17 % of the
+vertex slots), so the file shrinks about 4.5 times. three.js's ``GLTFLoader``, Blender's
+importer and Unity's glTFast expand sparse accessors on load (README, "ARKit blend shapes").
 """
 
 from __future__ import annotations
@@ -203,8 +210,9 @@ def _checked_times(times: np.ndarray, fps: float) -> np.ndarray:
 class _Blob:
     """The GLB's binary chunk: buffer views appended 4-byte aligned, accessors made for them."""
 
-    def __init__(self, gltf: pygltflib.GLTF2) -> None:
+    def __init__(self, gltf: pygltflib.GLTF2, *, sparse: bool = True) -> None:
         self.gltf = gltf
+        self.sparse = sparse
         self.parts: list[bytes] = []
         self.size = 0
 
@@ -238,13 +246,56 @@ class _Blob:
         self.gltf.accessors.append(accessor)
         return len(self.gltf.accessors) - 1
 
+    def morph_accessor(self, delta: np.ndarray, bounds: bool = False) -> int:
+        """A morph target attribute (``(k, 3)``), sparse where that is smaller, else dense.
+
+        Dense always when the blob was made with ``sparse=False``.
+
+        Sparse (glTF 2.0, section 3.6.2.3: an accessor without a bufferView is zeros, and
+        ``sparse`` writes the ``count`` listed vertices) stores only the vertices whose value is
+        not exactly zero, so it is lossless: 2 (or 4) bytes of index + 12 of value per moved
+        vertex against 12 per vertex dense. A target that moves nothing still lists one vertex
+        (0, with value 0): the specification requires ``sparse.count >= 1``, and some loaders
+        do not read a bufferView-less accessor without ``sparse``. ``min`` / ``max`` (required
+        for a target's POSITION) are those of the whole target, the zeros included.
+        """
+        delta = np.ascontiguousarray(delta, np.float32)
+        moved = np.flatnonzero(np.any(delta != 0, axis=1))
+        if moved.size == 0:
+            moved = np.zeros(1, np.int64)
+        index_type = np.uint16 if len(delta) <= 0xFFFF else np.uint32
+        sparse_bytes = moved.size * (np.dtype(index_type).itemsize + delta.itemsize * 3)
+        if not self.sparse or sparse_bytes >= delta.nbytes:
+            return self.accessor(delta, pygltflib.VEC3, _ARRAY, bounds=bounds)
+        component = (pygltflib.UNSIGNED_SHORT if index_type is np.uint16
+                     else pygltflib.UNSIGNED_INT)
+        # Sparse views carry no `target` (the specification forbids it: they are not vertex
+        # buffers a GPU binds, the loader expands them).
+        indices = self.view(moved.astype(index_type).tobytes())
+        values = self.view(delta[moved].tobytes())
+        accessor = pygltflib.Accessor(
+            bufferView=None, byteOffset=None, componentType=_FLOAT, count=len(delta),
+            type=pygltflib.VEC3,
+            sparse=pygltflib.Sparse(
+                count=int(moved.size),
+                indices=pygltflib.AccessorSparseIndices(bufferView=indices, byteOffset=None,
+                                                        componentType=component),
+                values=pygltflib.AccessorSparseValues(bufferView=values, byteOffset=None),
+            ),
+        )
+        if bounds:
+            accessor.min = delta.min(axis=0).astype(float).tolist()
+            accessor.max = delta.max(axis=0).astype(float).tolist()
+        self.gltf.accessors.append(accessor)
+        return len(self.gltf.accessors) - 1
+
     def bytes(self) -> bytes:
         return b"".join(self.parts)
 
 
 def build_glb(
     mesh, deformer: Deformer, values: np.ndarray, frame_numbers: np.ndarray, fps: float,
-    *, name: str = "autofdp face",
+    *, name: str = "autofdp face", sparse: bool = True,
 ) -> bytes:
     """The GLB file's bytes (see the module docstring for the layout).
 
@@ -258,6 +309,9 @@ def build_glb(
     fps : float
     name : str
         Scene and animation name.
+    sparse : bool
+        Morph targets as sparse accessors where that is smaller (:meth:`_Blob.morph_accessor`);
+        False writes every vertex of every target.
     """
     to_file = np.asarray(mesh.render_to_file, np.int64)
     faces = np.asarray(mesh.render_mesh.faces, np.uint32)
@@ -270,14 +324,13 @@ def build_glb(
         raise ValueError("FAP values give non-finite morph weights or head rotations")
 
     gltf = pygltflib.GLTF2(asset=pygltflib.Asset(generator="autofdp", version="2.0"))
-    blob = _Blob(gltf)
+    blob = _Blob(gltf, sparse=sparse)
     attributes = pygltflib.Attributes(
         POSITION=blob.accessor(positions, pygltflib.VEC3, _ARRAY, bounds=True)
     )
     material = _material(gltf, blob, mesh, attributes)
     targets = [
-        {"POSITION": blob.accessor(t.astype(np.float32), pygltflib.VEC3, _ARRAY, bounds=True)}
-        for t in morphs.targets
+        {"POSITION": blob.morph_accessor(t, bounds=True)} for t in morphs.targets
     ]
     primitive = pygltflib.Primitive(
         attributes=attributes, indices=blob.accessor(faces.ravel(), pygltflib.SCALAR, _INDEX),
@@ -367,7 +420,7 @@ def write_glb(
 
 
 def build_target_glb(mesh, names: list[str], displacements: np.ndarray, *,
-                     name: str = "autofdp face") -> bytes:
+                     name: str = "autofdp face", sparse: bool = True) -> bytes:
     """A GLB of the neutral mesh with named morph targets and no animation.
 
     What avatar tools expect of a blend-shape head: one mesh whose targets are named in
@@ -385,6 +438,9 @@ def build_target_glb(mesh, names: list[str], displacements: np.ndarray, *,
         Per file vertex, mesh units, weight 1.
     name : str
         Scene and mesh name.
+    sparse : bool
+        Targets as sparse accessors where that is smaller (:meth:`_Blob.morph_accessor`; the
+        ICT head's 67 targets: 10.7 MB instead of 47.8); False writes every vertex.
     """
     to_file = np.asarray(mesh.render_to_file, np.int64)
     faces = np.asarray(mesh.render_mesh.faces, np.uint32)
@@ -392,7 +448,7 @@ def build_target_glb(mesh, names: list[str], displacements: np.ndarray, *,
     normal_of = NormalOperator(mesh.faces, len(neutral))
     base_normals = _unit_normals(normal_of(neutral))
     gltf = pygltflib.GLTF2(asset=pygltflib.Asset(generator="autofdp", version="2.0"))
-    blob = _Blob(gltf)
+    blob = _Blob(gltf, sparse=sparse)
     attributes = pygltflib.Attributes(
         POSITION=blob.accessor(neutral[to_file].astype(np.float32), pygltflib.VEC3, _ARRAY,
                                bounds=True),
@@ -403,9 +459,8 @@ def build_target_glb(mesh, names: list[str], displacements: np.ndarray, *,
     for delta in np.asarray(displacements, np.float64):
         normals = _unit_normals(normal_of(neutral + delta))
         targets.append({
-            "POSITION": blob.accessor(delta[to_file].astype(np.float32), pygltflib.VEC3,
-                                      _ARRAY, bounds=True),
-            "NORMAL": blob.accessor((normals - base_normals)[to_file], pygltflib.VEC3, _ARRAY),
+            "POSITION": blob.morph_accessor(delta[to_file], bounds=True),
+            "NORMAL": blob.morph_accessor((normals - base_normals)[to_file]),
         })
     primitive = pygltflib.Primitive(
         attributes=attributes, indices=blob.accessor(faces.ravel(), pygltflib.SCALAR, _INDEX),

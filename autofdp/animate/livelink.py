@@ -15,11 +15,39 @@ The file, as the app exports it::
 - The 52 ARKit weights in [0, 1], named as ARKit's with the first letter capitalised, in the
   app's own order (:data:`LIVE_LINK_COLUMNS`: JawRight before JawLeft, MouthRight before
   MouthLeft; unlike Apple's documentation's order).
-- Head and eye angles, read as radians in ARKit's face frame (x = the face's own left, y up, z out
-  of the face; yaw about y, pitch about x, roll about z, right-handed), the frame MPEG-4's FAPs
-  use too (``autofdp/data/fap_table.csv``): HeadYaw/HeadPitch/HeadRoll -> FAPs 49/48/50,
-  Left/RightEyeYaw -> 23/24, Left/RightEyePitch -> 25/26, in AU (1e-5 rad). MPEG-4 has no eyeball
-  roll: those two columns are dropped (a warning when they are not zero).
+- Head and eye angles, in **radians**, and **mirrored against the weights**: the LeftEye*
+  columns belong to the eye of the EyeLook*Right weights (and RightEye* to *Left), and yaw and
+  roll turn the other way than the face frame of the weights (x = the face's own left as the
+  weights name it, y up, z out of the face; yaw about y, pitch about x, roll about z,
+  right-handed, MPEG-4's frame too): a look toward the weights' Left has a negative yaw, a look
+  down a positive pitch (:data:`ANGLE_COLUMNS`). So HeadYaw/HeadPitch/HeadRoll -> FAPs 49/48/50
+  as ``-yaw, pitch, -roll``; LeftEyeYaw/LeftEyePitch -> FAPs 24/26 (the r_ eyeball) as ``-yaw,
+  pitch`` and RightEye* -> 23/25, in AU (1e-5 rad). MPEG-4 has no eyeball roll: those two columns
+  are dropped (a warning when they are not zero).
+
+  Where this comes from (the app's own code and a statement of its units are not public):
+
+  * **Real Live Link Face takes** (``alexdjulin/LiveLinkFace-CSV-Retarget-For-Motionbuilder``
+    ``anim/alex_rom_3.csv``, ``anim/S07-001.csv``, ``csv/facial.csv``; ``DaVinkie/thesis-master``
+    ``notebooks/arkit/livelink_data/.../MySlate_23_Vislabs_iPhone_raw.csv``). In every one an
+    eye angle is about 0.6 x its eyeLook weight: LeftEyeYaw -0.124 with EyeLookInRight 0.21
+    and RightEyeYaw -0.060 with EyeLookOutLeft 0.10 (S07), -0.061 with EyeLookInRight 0.10
+    (MySlate_23), -0.615 / -0.577 with EyeLookInRight 1.05 / EyeLookOutLeft 0.99 (an extreme
+    look in facial.csv); pitch +0.17 with EyeLookDown 0.28 and -0.17 with EyeLookUp 0.38. The
+    pairing (LeftEye* with the *Right weights) is the only one with one ratio in all takes; a
+    look toward the weights' Left (EyeLookOutLeft + EyeLookInRight) has negative yaws; a look
+    down positive pitches. 0.6 per unit weight is 34 degrees if radians -- an extreme sideways
+    look at 0.6, the eye's real range -- but 108 degrees if the unit were half-turns.
+  * **Epic's ARKit face support for Unreal** (``AppleARKitFaceMeshConversion.h``,
+    ``ToBlendShapeMap``: the 61-value map whose count is the CSV's BlendShapeCount) swaps the
+    Left/Right *weights* but not the eye *transforms* when the face is not mirrored (the
+    default), and negates yaw and roll then: the mirror seen in the takes. It writes angles as
+    ``FRotator degrees / 180`` ("Map the -180..180 range to -1..1"), which conflicts with the
+    takes' magnitudes; the takes are what the app writes, so autofdp reads radians (a head or
+    eye angle beyond a full turn is refused as a unit error).
+  * Which physical side the weights name is not settled by either source (Epic's code says
+    Apple's names are mirrored and it mirrors them back); autofdp takes the weights' names as
+    the face's own side, as ``arkit.csv`` does, and reads the angles consistently with them.
 
 Gaze. Live Link Face sends the gaze twice, as the eyeLook* weights and as the eye angles; when the
 eye angles are not all zero they drive the eyeballs (they are measured angles) and the eyeLook*
@@ -47,11 +75,13 @@ from autofdp.io.output import write_atomic
 
 logger = logging.getLogger(__name__)
 
-#: The angle columns after the 52 weights, and the FAP each drives (None: MPEG-4 has none).
+#: The angle columns after the 52 weights, the FAP each drives (None: MPEG-4 has none) and the
+#: sign from the column's value to the FAP's: the angles are the mirror image of the weights
+#: (module docstring), so the LeftEye* columns drive the r_ eyeball and yaw and roll flip.
 ANGLE_COLUMNS = (
-    ("HeadYaw", 49), ("HeadPitch", 48), ("HeadRoll", 50),
-    ("LeftEyeYaw", 23), ("LeftEyePitch", 25), ("LeftEyeRoll", None),
-    ("RightEyeYaw", 24), ("RightEyePitch", 26), ("RightEyeRoll", None),
+    ("HeadYaw", 49, -1), ("HeadPitch", 48, 1), ("HeadRoll", 50, -1),
+    ("LeftEyeYaw", 24, -1), ("LeftEyePitch", 26, 1), ("LeftEyeRoll", None, 0),
+    ("RightEyeYaw", 23, -1), ("RightEyePitch", 25, 1), ("RightEyeRoll", None, 0),
 )
 #: Live Link Face's blend-shape columns, in the app's order (its CSV export and its network
 #: packet use this one; it differs from Apple's documentation in JawRight/JawLeft and
@@ -72,7 +102,7 @@ _APP_ORDER = (
 #: The whole header Live Link Face writes.
 LIVE_LINK_COLUMNS = (("Timecode", "BlendShapeCount")
                      + tuple(n[0].upper() + n[1:] for n in _APP_ORDER)
-                     + tuple(name for name, _ in ANGLE_COLUMNS))
+                     + tuple(name for name, _, _ in ANGLE_COLUMNS))
 #: Common timecode rates (frames per second of the FF field), smallest first.
 TIMECODE_RATES = (24, 25, 30, 48, 50, 60, 100, 120)
 #: Live Link Face's default capture rate, assumed for a take within one second.
@@ -170,7 +200,7 @@ def read_live_link(path: str | os.PathLike[str]) -> Take:
     if len(rows) < 2:
         raise LiveLinkError(f"{path}: has a header but no frames")
     weight_cols = [index[name.lower()] for name in ARKIT_NAMES]
-    angle_cols = [index[name.lower()] for name, _ in ANGLE_COLUMNS]
+    angle_cols = [index[name.lower()] for name, _, _ in ANGLE_COLUMNS]
     codes, numbers = [], []
     for line, row in rows[1:]:
         if len(row) < len(header):
@@ -269,7 +299,7 @@ def take_info(take: Take) -> tuple[dict, str]:
     peak = take.weights.max(axis=0) if take.n_frames else np.zeros(52)
     shapes = [name for name, p in zip(ARKIT_NAMES, peak, strict=True) if p >= 0.05]
     reach = np.abs(take.angles).max(axis=0)
-    moving = [name for (name, _), a in zip(ANGLE_COLUMNS, reach, strict=True) if a > 0]
+    moving = [name for (name, _, _), a in zip(ANGLE_COLUMNS, reach, strict=True) if a > 0]
     duration = take.n_frames / take.fps
     info = {"format": "live-link-face", "fps": take.fps, "timecode_rate": take.timecode_rate,
             "start": take.start, "frames": take.n_frames, "duration": duration,
@@ -291,19 +321,17 @@ def take_to_stream(take: Take, name: str = "live_link") -> FapStream:
     write them: a weight moves by less than 1/300 at that rounding.
     """
     values = take.weights @ arkit_matrix()
-    eyes = [(col, fap) for col, (_, fap) in enumerate(ANGLE_COLUMNS) if fap in EYE_FAPS]
-    if np.any(take.angles[:, [col for col, _ in eyes]] != 0):
-        for col, fap in eyes:
-            values[:, fap] = take.angles[:, col] * AU_PER_RADIAN
-    for col, (column, fap) in enumerate(ANGLE_COLUMNS):
+    eyes = [col for col, (_, fap, _) in enumerate(ANGLE_COLUMNS) if fap in EYE_FAPS]
+    use_eyes = bool(np.any(take.angles[:, eyes] != 0))
+    for col, (column, fap, sign) in enumerate(ANGLE_COLUMNS):
         if fap is None:
             if np.any(take.angles[:, col] != 0):
                 logger.warning("%s is not played: MPEG-4 has no eyeball roll", column)
-        elif fap not in EYE_FAPS:
-            values[:, fap] = take.angles[:, col] * AU_PER_RADIAN
+        elif fap not in EYE_FAPS or use_eyes:
+            values[:, fap] = sign * take.angles[:, col] * AU_PER_RADIAN
     used = np.zeros(N_COLUMNS, bool)
     used[np.flatnonzero(np.abs(arkit_matrix()).sum(axis=0))] = True
-    used[[fap for _, fap in ANGLE_COLUMNS if fap is not None]] = True
+    used[[fap for _, fap, _ in ANGLE_COLUMNS if fap is not None]] = True
     mask = np.repeat(used[None], take.n_frames, axis=0)
     frames = np.round(take.times * take.fps).astype(np.int64)
     return FapStream(version="2.1", name=name, fps=take.fps, frame_numbers=frames,
@@ -316,14 +344,15 @@ def values_to_take(values: np.ndarray, frame_numbers: np.ndarray, fps: float) ->
     """Low-level FAP values ``(f, 69)`` -> a take: ARKit weights fitted, angles copied.
 
     The weights are :func:`autofdp.animate.arkit.faps_to_weights`; the head and eye angles are
-    FAPs 48-50 and 23-26 in radians; the eye roll columns are 0.
+    FAPs 48-50 and 23-26 in radians, mirrored as Live Link Face writes them
+    (:data:`ANGLE_COLUMNS`); the eye roll columns are 0.
     """
     values = np.asarray(values, np.float64)
     weights, _ = faps_to_weights(values)
     angles = np.zeros((len(values), len(ANGLE_COLUMNS)))
-    for col, (_, fap) in enumerate(ANGLE_COLUMNS):
+    for col, (_, fap, sign) in enumerate(ANGLE_COLUMNS):
         if fap is not None:
-            angles[:, col] = values[:, fap] / AU_PER_RADIAN
+            angles[:, col] = sign * values[:, fap] / AU_PER_RADIAN
     numbers = np.asarray(frame_numbers, np.float64)
     times = (numbers - numbers[0]) / fps if len(numbers) else numbers
     return Take(times=times, fps=float(fps), timecode_rate=_timecode_rate(fps),
