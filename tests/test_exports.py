@@ -190,7 +190,7 @@ _WIDTH = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4}
 
 def decoded(gltf: pygltflib.GLTF2, index: int) -> np.ndarray:
     """An accessor's values as a loader sees them: zeros or its bufferView, then ``sparse``
-    (glTF 2.0 section 3.6.2.3), written here apart from autofdp so a writer's slip fails."""
+    (glTF 2.0, "Sparse Accessors"), written here apart from autofdp so a writer's slip fails."""
     blob, acc = gltf.binary_blob(), gltf.accessors[index]
     width, dtype = _WIDTH[acc.type], _COMPONENTS[acc.componentType]
 

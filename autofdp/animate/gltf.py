@@ -23,12 +23,12 @@ Layout of the file:
   ``frame_number / fps`` seconds, except where glTF cannot take them (negative, repeated or
   huge frame numbers: :func:`sampler_times`).
 
-Morph targets are **sparse accessors** (glTF 2.0 section 3.6.2.3) wherever that is smaller:
+Morph targets are **sparse accessors** (glTF 2.0, "Sparse Accessors") wherever that is smaller:
 only the vertices a target moves (value not exactly 0, so nothing is lost), each as a vertex
 index and its value; a target that moves most of the mesh stays dense. A face's FAP or ARKit
 target moves a small part of the head (the ICT head's 67 ARKit and viseme targets: 17 % of the
 vertex slots), so the file shrinks about 4.5 times. three.js's ``GLTFLoader``, Blender's
-importer and Unity's glTFast expand sparse accessors on load (README, "ARKit blend shapes").
+importer expand sparse accessors on load (README, "ARKit blend shapes", says what was checked).
 """
 
 from __future__ import annotations
@@ -251,7 +251,7 @@ class _Blob:
 
         Dense always when the blob was made with ``sparse=False``.
 
-        Sparse (glTF 2.0, section 3.6.2.3: an accessor without a bufferView is zeros, and
+        Sparse (glTF 2.0, "Sparse Accessors": an accessor without a bufferView is zeros, and
         ``sparse`` writes the ``count`` listed vertices) stores only the vertices whose value is
         not exactly zero, so it is lossless: 2 (or 4) bytes of index + 12 of value per moved
         vertex against 12 per vertex dense. A target that moves nothing still lists one vertex
