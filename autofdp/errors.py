@@ -26,3 +26,7 @@ class OutputError(AutofdpError):
 
 class AudioError(AutofdpError):
     """An audio file (``--wav``) that is missing, unreadable or not a WAV file."""
+
+
+class VideoError(AutofdpError):
+    """A video that cannot be read, or in which no usable face is found (``autofdp capture``)."""

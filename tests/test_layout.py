@@ -21,6 +21,7 @@ LAYERS = [
     ("autofdp.label",),
     ("autofdp.rig",),
     ("autofdp.animate",),
+    ("autofdp.capture",),  # detect + animate's FapStream: a video of a face -> FAPs
     ("autofdp.review",),
     ("autofdp.workflow",),
     ("autofdp.cli", "autofdp.__main__"),

@@ -533,6 +533,46 @@ class LandmarkDetector:
                 "second landmark pass rejected (presence %.2f); keeping the first", presence2
             )
 
+        return self._with_iris(image, xy, z, score, presence, np.asarray(box, float))
+
+    def track(self, image: np.ndarray, previous: FaceLandmarks) -> FaceLandmarks:
+        """The face's landmarks on the crop the previous frame's landmarks give, no detector run.
+
+        MediaPipe's tracking: the landmark model runs once on the previous landmarks' box,
+        enlarged 1.5x and rotated by the line from landmark 33 to 263 (the crop of the second
+        pass of :meth:`detect`), then the iris model on each eye. A face that moved out of the
+        crop gets a low presence score: the result is then falsy and the caller detects again.
+
+        Parameters
+        ----------
+        image : (h, w, 3) uint8
+            RGB image (the next frame).
+        previous : FaceLandmarks
+            A successful detection or track on the previous frame (``xy (478, 2)`` px).
+
+        Returns
+        -------
+        FaceLandmarks
+            Truthy on success (``face_score`` is the previous one, ``box`` the landmarks' box);
+            falsy with a ``reason`` when the landmark model sees no face in the crop.
+        """
+        image = _check_image(image)
+        if not previous:
+            raise ValueError("track() needs a successful previous detection")
+        mesh_xy = previous.xy[:MESH_COUNT]
+        roi = _roi_from_points(mesh_xy, mesh_xy[33], mesh_xy[263], _MESH_ROI_SCALE)
+        xy, z, presence = self._run_mesh(image, roi)
+        box = np.concatenate([xy.min(axis=0), xy.max(axis=0)])
+        if presence < self.presence_threshold:
+            return FaceLandmarks.none(
+                f"the landmark model lost the face (presence {presence:.2f})",
+                face_score=previous.face_score, presence=presence, box=box,
+            )
+        return self._with_iris(image, xy, z, previous.face_score, presence, box)
+
+    def _with_iris(self, image: np.ndarray, xy: np.ndarray, z: np.ndarray, score: float,
+                   presence: float, box: np.ndarray) -> FaceLandmarks:
+        """The 468 mesh points ``xy (468, 2)``, ``z (468,)`` completed by the iris model."""
         all_xy = np.zeros((LANDMARK_COUNT, 2))
         all_z = np.zeros(LANDMARK_COUNT)
         all_xy[:MESH_COUNT] = xy
@@ -559,7 +599,7 @@ class LandmarkDetector:
             face_score=score,
             presence=presence,
             iris_valid=iris_ok,
-            box=np.asarray(box, float),
+            box=box,
             eye_contours=np.stack(contours),
         )
 

@@ -1,0 +1,112 @@
+"""Expression FAPs from landmarks in the head's own frame, relative to the performer's neutral.
+
+Each frame's landmarks are first brought back into the neutral head's place (the inverse of the
+head pose), then into the neutral's MPEG-4 face frame (x the face's left, y up, z out of the
+face). A translational FAP is the displacement of its feature point from the neutral along Table
+C-1's direction, in the FAPU measured on the neutral: ``value = d . direction / (U0 / 1024)``.
+Which landmarks stand for each feature point, and how much of the jaw's motion a point on the
+jaw carries (taken out, since MPEG-4's lower-lip FAPs are relative to the jaw), is
+``autofdp/data/capture_landmarks.csv``. The gaze (23-26) is the iris centre's offset from the
+middle of its eye corners, read as a turn of an eyeball of an adult's radius.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import cache
+
+import numpy as np
+
+from autofdp.capture.pose import NeutralFace
+from autofdp.fapu import AU
+from autofdp.resources import fap_table, read_table
+
+#: Eyeball radius / ES0 of an adult (12 mm / 63 mm), the lever that turns an iris offset into an
+#: eye rotation (the rig's lids turn about a centre this far behind the pupil, too).
+EYEBALL_RADIUS_ES0 = 0.19
+#: Per gaze FAP (23-26): (iris centre landmark, eye corners, axis index in the face frame, sign).
+#: Yaw about y turns +z toward +x (the pupil to the face's left); pitch about x turns +z toward -y
+#: (the pupil down).
+GAZE = {
+    23: (473, (362, 263), 0, 1.0),
+    24: (468, (33, 133), 0, 1.0),
+    25: (473, (362, 263), 1, -1.0),
+    26: (468, (33, 133), 1, -1.0),
+}
+#: The chin: the jaw's motion is read at 2.1.
+CHIN = (152,)
+
+
+@dataclass(frozen=True)
+class Measure:
+    """How one translational FAP is read: its landmarks, Table C-1 direction, unit, jaw share."""
+
+    fap: int
+    landmarks: tuple[int, ...]
+    direction: np.ndarray
+    unit: str
+    jaw: float
+    unidirectional: bool
+
+
+@cache
+def measures() -> tuple[Measure, ...]:
+    """The translational FAPs capture writes (``capture_landmarks.csv`` with Table C-1)."""
+    table = fap_table()
+    out = []
+    for row in read_table("capture_landmarks.csv"):
+        fap = int(row["fap"])
+        entry = table[fap]
+        out.append(Measure(
+            fap=fap,
+            landmarks=tuple(int(i) for i in row["landmarks"].split()),
+            direction=np.array([float(entry[k]) for k in ("dx", "dy", "dz")]),
+            unit=entry["unit"],
+            jaw=float(row["jaw"]),
+            unidirectional=entry["sign"] == "U",
+        ))
+    return tuple(out)
+
+
+#: Every FAP capture writes: the translations above, the gaze, and the head (48-50).
+def captured_faps() -> list[int]:
+    return sorted([m.fap for m in measures()] + list(GAZE) + [48, 49, 50])
+
+
+def face_coordinates(points: np.ndarray, neutral: NeutralFace) -> np.ndarray:
+    """Neutral-placed camera points ``(f, n, 3)`` in the neutral's face frame ``(f, n, 3)``, px."""
+    return (points - neutral.frame.origin) @ neutral.frame.axes.T
+
+
+def expression_faps(local: np.ndarray, neutral_local: np.ndarray, fapu: dict) -> np.ndarray:
+    """Translational and gaze FAP values of each frame.
+
+    Parameters
+    ----------
+    local : (f, 478, 3) float
+        The frames' landmarks in the neutral's face frame (:func:`face_coordinates` of the
+        head-aligned points), pixels.
+    neutral_local : (478, 3) float
+        The neutral's landmarks in the same frame.
+    fapu : dict
+        The neutral's FAPU (pixels; ``"ES0"``... and ``"AU"``).
+
+    Returns
+    -------
+    (f, 69) float
+        Column j is FAP j in its unit (FAPU/1024 or AU); FAPs not captured are 0.
+    """
+    f = local.shape[0]
+    values = np.zeros((f, 69))
+    displacement = local - neutral_local[None]
+    chin = displacement[:, list(CHIN)].mean(axis=1)
+    for m in measures():
+        d = displacement[:, list(m.landmarks)].mean(axis=1) - m.jaw * chin
+        v = (d @ m.direction) / (fapu[m.unit + "0"] / 1024.0)
+        values[:, m.fap] = np.clip(v, 0, None) if m.unidirectional else v
+    radius = EYEBALL_RADIUS_ES0 * fapu["ES0"]
+    for fap, (iris, corners, axis, sign) in GAZE.items():
+        offset = local[:, iris, axis] - local[:, list(corners), axis].mean(axis=1)
+        rest = neutral_local[iris, axis] - neutral_local[list(corners), axis].mean()
+        values[:, fap] = sign * np.arcsin(np.clip((offset - rest) / radius, -1, 1)) / AU
+    return values

@@ -1,0 +1,160 @@
+"""A take: a video of a face in, a FAP stream (and what it was measured from) out."""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass
+
+import numpy as np
+
+from autofdp.animate.fapstream import N_COLUMNS, FapStream
+from autofdp.capture.expression import captured_faps, expression_faps, face_coordinates
+from autofdp.capture.footage import open_video
+from autofdp.capture.pose import HeadPose, NeutralFace, head_faps, head_pose, neutral_face
+from autofdp.capture.smoothing import one_euro
+from autofdp.capture.tracking import FaceTracker, LandmarkTrack, track_frames
+from autofdp.errors import VideoError
+from autofdp.fapu import AU
+
+#: Neutral frames by default: the first 10 with a face (0.4 s at 25 frames/s).
+NEUTRAL_FRAMES = 10
+
+
+@dataclass(frozen=True)
+class CaptureOptions:
+    """How a take is read.
+
+    Attributes
+    ----------
+    neutral_frames : int
+        The neutral is the mean of the first this many frames (``--neutral-frames N``).
+    neutral_frame : int or None
+        Or this one frame, 0-based (``--neutral-frame K``); wins when set.
+    smooth : bool
+        One Euro filtering of the FAPs (:mod:`autofdp.capture.smoothing`).
+    """
+
+    neutral_frames: int = NEUTRAL_FRAMES
+    neutral_frame: int | None = None
+    smooth: bool = True
+
+
+@dataclass
+class Take:
+    """Everything a capture measured.
+
+    Attributes
+    ----------
+    stream : FapStream
+        The FAPs: every frame of the video, numbered from 0; a frame without a face transmits
+        nothing (its mask row is all False).
+    track : LandmarkTrack
+        The landmarks of every frame.
+    neutral : NeutralFace
+        The reference (shape, face frame, FAPU in pixels).
+    angles : (f, 3) float
+        Head pitch, yaw, roll in radians (MPEG-4 signs; NaN without a face), before smoothing.
+    """
+
+    stream: FapStream
+    track: LandmarkTrack
+    neutral: NeutralFace
+    angles: np.ndarray
+
+
+def neutral_frames(track: LandmarkTrack, options: CaptureOptions) -> np.ndarray:
+    """The frames the neutral is averaged over (:class:`CaptureOptions`)."""
+    if options.neutral_frame is not None:
+        if not 0 <= options.neutral_frame < track.n_frames:
+            raise VideoError(f"--neutral-frame {options.neutral_frame}: the video has frames "
+                             f"0-{track.n_frames - 1}")
+        if not track.found[options.neutral_frame]:
+            raise VideoError(f"--neutral-frame {options.neutral_frame}: no face in that frame")
+        return np.array([options.neutral_frame])
+    if options.neutral_frames < 1:
+        raise VideoError(f"--neutral-frames must be at least 1, got {options.neutral_frames}")
+    return np.flatnonzero(track.found)[:options.neutral_frames]
+
+
+def faps_from_track(track: LandmarkTrack, fps: float, options: CaptureOptions = CaptureOptions(),
+                    name: str = "autofdp_capture") -> Take:
+    """The FAP stream of a tracked take (pose, expressions, smoothing).
+
+    Raises
+    ------
+    VideoError
+        No face in the video, or none in the neutral frames.
+    """
+    if not track.found.any():
+        raise VideoError("no face found in any frame of the video")
+    neutral = neutral_face(track.points, track.found, neutral_frames(track, options))
+    found = track.found
+    values = np.zeros((track.n_frames, N_COLUMNS))
+    angles = np.full((track.n_frames, 3), np.nan)
+    pose = head_pose(track.points[found], neutral)
+    angles[found] = head_faps(pose.rotation, neutral.frame) * AU
+    local = face_coordinates(pose.to_neutral(track.points[found]), neutral)
+    neutral_local = face_coordinates(neutral.points[None], neutral)[0]
+    values[found] = expression_faps(local, neutral_local, neutral.fapu)
+    values[found, 48:51] = angles[found] / AU
+    faps = captured_faps()
+    if options.smooth:
+        values[:, faps] = smooth_faps(values[:, faps], faps, found, fps)
+    mask = np.zeros(values.shape, bool)
+    mask[np.ix_(found, faps)] = True
+    values[~mask] = 0.0
+    stream = FapStream(version="2.1", name=name, fps=float(fps),
+                       frame_numbers=np.arange(track.n_frames), values=np.round(values),
+                       mask=mask, viseme=np.full((track.n_frames, 4), -1),
+                       expression=np.full((track.n_frames, 6), -1))
+    return Take(stream=stream, track=track, neutral=neutral, angles=angles)
+
+
+def smooth_faps(values: np.ndarray, faps: list[int], valid: np.ndarray, fps: float
+                ) -> np.ndarray:
+    """One Euro filter of FAP columns ``values (f, len(faps))``, in reference units."""
+    scale = np.array([1e5 if f in (23, 24, 25, 26, 48, 49, 50) else 1024.0 for f in faps])
+    return one_euro(values / scale, valid, fps) * scale
+
+
+def capture_video(
+    path: str | os.PathLike[str],
+    options: CaptureOptions = CaptureOptions(),
+    *,
+    tracker: FaceTracker | None = None,
+    progress: Callable[[int, int], None] | None = None,
+) -> Take:
+    """Capture the FAPs of the face in a video.
+
+    Parameters
+    ----------
+    path : str or path-like
+        Any video ffmpeg reads.
+    options : CaptureOptions
+    tracker : FaceTracker, optional
+        Models already loaded (a new tracker otherwise).
+    progress : callable, optional
+        ``progress(done, expected)`` after each frame (``expected`` 0 when unknown).
+
+    Raises
+    ------
+    VideoError
+        Unreadable video, no face, or no face in the neutral frames.
+    """
+    info, frames = open_video(path)
+    report = None if progress is None else (lambda done: progress(done, info.frames))
+    track = track_frames(frames, tracker, progress=report)
+    if track.n_frames == 0:
+        raise VideoError(f"{info.path}: has no frames")
+    return faps_from_track(track, info.fps, options, name=info.path.stem)
+
+
+def capture_frames(frames: Iterable[np.ndarray], fps: float,
+                   options: CaptureOptions = CaptureOptions()) -> Take:
+    """:func:`capture_video` on frames already in memory (each ``(h, w, 3) uint8`` RGB)."""
+    return faps_from_track(track_frames(frames), fps, options)
+
+
+__all__ = ["CaptureOptions", "Take", "capture_video", "capture_frames", "faps_from_track",
+           "HeadPose", "NeutralFace"]

@@ -1,0 +1,111 @@
+"""Face tracking through a video: the face mesh on the last frame's crop, re-detected when lost.
+
+MediaPipe's face-mesh graph runs the detector only when it has no face: while the landmark
+model's presence score stays above its threshold, the next frame's crop comes from this frame's
+landmarks (:meth:`autofdp.detect.landmarks.LandmarkDetector.track`). That is one landmark pass
+and two iris passes per frame, which is what makes 30 frames/s on two cores possible.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass
+
+import numpy as np
+
+from autofdp.detect.landmarks import LANDMARK_COUNT, FaceLandmarks, LandmarkDetector
+
+
+@dataclass
+class LandmarkTrack:
+    """The landmarks of every frame of a video.
+
+    Attributes
+    ----------
+    points : (f, 478, 3) float64
+        Per frame, MediaPipe's landmarks in a right-handed camera frame, pixels: x to the
+        image's right, y up (``-`` image y), z toward the camera (``-`` MediaPipe's depth).
+        NaN in frames without a face.
+    found : (f,) bool
+        Frames with a face.
+    iris_valid : (f,) bool
+        Frames whose iris results passed the detector's sanity checks.
+    detections : int
+        How many frames ran the face detector (the first, and each one after the face was lost).
+    size : (int, int)
+        Image width, height, pixels.
+    """
+
+    points: np.ndarray
+    found: np.ndarray
+    iris_valid: np.ndarray
+    detections: int
+    size: tuple[int, int]
+
+    @property
+    def n_frames(self) -> int:
+        return int(self.found.shape[0])
+
+
+def camera_points(landmarks: FaceLandmarks) -> np.ndarray:
+    """``(478, 3)`` right-handed camera-frame points (x right, y up, z toward the camera), px."""
+    return np.column_stack([landmarks.xy[:, 0], -landmarks.xy[:, 1], -landmarks.z])
+
+
+class FaceTracker:
+    """Landmarks frame after frame: tracked from the previous frame, detected when lost.
+
+    Parameters
+    ----------
+    detector : LandmarkDetector, optional
+        The models (loaded once); a new one by default.
+    """
+
+    def __init__(self, detector: LandmarkDetector | None = None) -> None:
+        self.detector = detector or LandmarkDetector()
+        self.previous: FaceLandmarks | None = None
+        self.detections = 0
+
+    def __call__(self, image: np.ndarray) -> FaceLandmarks:
+        """The face in ``image (h, w, 3) uint8 RGB``; falsy when there is none."""
+        result = None
+        if self.previous:
+            result = self.detector.track(image, self.previous)
+        if not result:
+            self.detections += 1
+            result = self.detector.detect(image)
+        self.previous = result if result else None
+        return result
+
+
+def track_frames(
+    frames: Iterable[np.ndarray],
+    tracker: FaceTracker | None = None,
+    *,
+    progress: Callable[[int], None] | None = None,
+) -> LandmarkTrack:
+    """Track the face through ``frames`` (each ``(h, w, 3) uint8`` RGB, all the same size).
+
+    ``progress(done)`` is called after every frame.
+    """
+    tracker = tracker or FaceTracker()
+    points, found, iris = [], [], []
+    size = (0, 0)
+    for k, image in enumerate(frames):
+        size = (int(image.shape[1]), int(image.shape[0]))
+        result = tracker(image)
+        if result:
+            points.append(camera_points(result))
+        else:
+            points.append(np.full((LANDMARK_COUNT, 3), np.nan))
+        found.append(bool(result))
+        iris.append(bool(result) and result.iris_valid)
+        if progress is not None:
+            progress(k + 1)
+    return LandmarkTrack(
+        points=np.array(points, float).reshape(-1, LANDMARK_COUNT, 3),
+        found=np.array(found, bool),
+        iris_valid=np.array(iris, bool),
+        detections=tracker.detections,
+        size=size,
+    )
