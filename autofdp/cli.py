@@ -126,6 +126,15 @@ def _size(text: str) -> tuple[int, int]:
     return w, h
 
 
+def capture_command(args: argparse.Namespace) -> int:
+    """``autofdp capture``: FAPs from a video of a face."""
+    from autofdp.workflow import capture_to_files
+
+    capture_to_files(Path(args.video), Path(args.output), neutral_frames=args.neutral_frames,
+                     neutral_frame=args.neutral_frame, report=Reporter(args.quiet))
+    return 0
+
+
 def fap_info_command(args: argparse.Namespace) -> int:
     """``autofdp fap-info``: describe a FAP file."""
     from autofdp.animate.fapfile import fap_info, format_info, read_fap
@@ -202,6 +211,18 @@ def build_parser() -> argparse.ArgumentParser:
     _add_mesh_options(p)
     p.add_argument("-q", "--quiet", action="store_true")
     p.set_defaults(func=animate_command)
+
+    p = sub.add_parser("capture", parents=[common], help="FAPs from a video of a face")
+    p.add_argument("video", help="any video ffmpeg reads (one face, starting at rest)")
+    p.add_argument("-o", "--output", required=True, help=".fap file to write")
+    neutral = p.add_mutually_exclusive_group()
+    neutral.add_argument("--neutral-frames", type=int, metavar="N",
+                         help="the neutral is the mean of the first N frames with a face "
+                         "(default 10)")
+    neutral.add_argument("--neutral-frame", type=int, metavar="K",
+                         help="the neutral is frame K (0-based)")
+    p.add_argument("-q", "--quiet", action="store_true")
+    p.set_defaults(func=capture_command)
 
     p = sub.add_parser("fap-info", parents=[common], help="describe a FAP file")
     p.add_argument("fap")

@@ -180,6 +180,50 @@ def _counter(report: Report, what: str) -> Callable[[int, int], None]:
     return progress
 
 
+def capture_to_files(video_path: Path, fap_path: Path, *, neutral_frames: int | None = None,
+                     neutral_frame: int | None = None, report: Report = _quiet) -> dict:
+    """Capture the FAPs of the face in ``video_path`` and write them to ``fap_path``.
+
+    Every output of the take is staged and appears together, or not at all. The ARKit table
+    (``--csv take.csv``, Live Link Face weights) plugs in here: one more entry in the
+    ``check_output_paths`` call and one more ``staged.path`` written from ``take.stream``.
+    """
+    from autofdp.animate.fapfile import write_fap
+    from autofdp.capture.take import NEUTRAL_FRAMES, CaptureOptions, capture_video
+
+    check_output_paths({"-o": ("fap", fap_path)}, {"video": video_path})
+    options = CaptureOptions(
+        neutral_frames=NEUTRAL_FRAMES if neutral_frames is None else neutral_frames,
+        neutral_frame=neutral_frame)
+    if options.neutral_frame is None and options.neutral_frames < 1:
+        raise AutofdpError(f"--neutral-frames must be at least 1, got {options.neutral_frames}")
+    if options.neutral_frame is not None and options.neutral_frame < 0:
+        raise AutofdpError(f"--neutral-frame must be 0 or more, got {options.neutral_frame}")
+    take = capture_video(video_path, options, progress=_counter_of_unknown(report, "frames"))
+    found = int(take.track.found.sum())
+    report(f"{video_path.name}: {take.stream.n_frames} frames at {take.stream.fps:g} fps, face "
+           f"in {found} ({take.track.detections} detections); neutral: frames "
+           f"{take.neutral.frames[0]}-{take.neutral.frames[-1]}")
+    with StagedOutputs() as staged:
+        write_fap(take.stream, staged.path(fap_path))
+        # the ARKit CSV (issue 13) is written here, from take.stream, into staged.path(csv_path)
+    report(f"wrote {fap_path}")
+    return {"take": take, "paths": {"fap": fap_path}}
+
+
+def _counter_of_unknown(report: Report, what: str) -> Callable[[int, int], None]:
+    """``progress(done, expected)``: about ten lines when ``expected`` is known, else every 250."""
+    counter = _counter(report, what)
+
+    def progress(done: int, expected: int) -> None:
+        if expected > 0 and done <= expected:
+            counter(done, expected)
+        elif done % 250 == 0:
+            report(f"{what} {done}")
+
+    return progress
+
+
 #: The bundled default face (built by fixtures/build_face.py) and demo FAP clip, package data.
 DEFAULT_FACE = data_path("demo/astronaut_face.obj")
 DEMO_FAP = data_path("demo/demo_talk.fap")

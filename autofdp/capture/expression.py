@@ -35,6 +35,13 @@ GAZE = {
 }
 #: The chin: the jaw's motion is read at 2.1.
 CHIN = (152,)
+#: The lids are read as the opening of each eye, (upper FAP, lower FAP) per side: a small error of
+#: the head's fit (a nod seen from one camera) moves both lids alike and cancels in the opening,
+#: where read one by one it would look like a lid moving by a fifth of the iris.
+LID_PAIRS = ((19, 21), (20, 22))
+#: The share of a closing the upper lid makes (a blink: the upper lid travels about four fifths of
+#: the way, the lower one the rest).
+UPPER_LID_SHARE = 0.8
 
 
 @dataclass(frozen=True)
@@ -104,6 +111,10 @@ def expression_faps(local: np.ndarray, neutral_local: np.ndarray, fapu: dict) ->
         d = displacement[:, list(m.landmarks)].mean(axis=1) - m.jaw * chin
         v = (d @ m.direction) / (fapu[m.unit + "0"] / 1024.0)
         values[:, m.fap] = np.clip(v, 0, None) if m.unidirectional else v
+    for upper, lower in LID_PAIRS:
+        closing = values[:, upper] + values[:, lower]  # both count positive toward closed
+        values[:, upper] = UPPER_LID_SHARE * closing
+        values[:, lower] = (1 - UPPER_LID_SHARE) * closing
     radius = EYEBALL_RADIUS_ES0 * fapu["ES0"]
     for fap, (iris, corners, axis, sign) in GAZE.items():
         offset = local[:, iris, axis] - local[:, list(corners), axis].mean(axis=1)

@@ -23,13 +23,13 @@ from autofdp.errors import VideoError
 from autofdp.fapu import AU, FaceFrame, frame_from_axes, measure_fapu
 from autofdp.resources import read_table
 
-#: Landmarks the head pose is fitted on: the eye corners, the nose bridge, tip and wings, the
-#: forehead and temples (MediaPipe ids), points no FAP moves much.
+#: Landmarks the head pose is fitted on: the eye corners, the nose bridge, tip and wings and the
+#: temples (MediaPipe ids), points no FAP moves much. Not the forehead: raised brows drag it up,
+#: and a fit that followed it would read a brow raise as the eyes and mouth moving down.
 RIGID_LANDMARKS = np.array([
     33, 133, 362, 263,            # eye corners
     168, 6, 197, 195, 5, 4, 1,    # nose bridge to tip
     98, 327, 48, 278,             # nose wings
-    10, 151, 9, 109, 338, 67, 297,  # forehead
     127, 356, 162, 389,           # temples
 ])
 

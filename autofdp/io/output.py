@@ -123,6 +123,7 @@ OUTPUT_SUFFIXES = {
     "glb": (".glb",),
     "picture": (".png",),
     "rig": (".json",),
+    "fap": (".fap",),
     "folder": None,
 }
 _INSTEAD = {
