@@ -1,0 +1,251 @@
+"""Capture: the filter, the head pose's signs, the expression FAPs' sides, gaps, and the CLI.
+
+The CLI tests read ``fixtures/capture_face.mp4`` (built by ``fixtures/build_capture_video.py``
+from the bundled face with autofdp's own animate: a neutral start, the jaw, then the head turning
+to the face's own left by 0.3 rad; the clip is ``fixtures/capture_face.fap``).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from autofdp.animate.fapfile import read_fap
+from autofdp.capture.expression import expression_faps, face_coordinates
+from autofdp.capture.pose import RIGID_LANDMARKS, head_faps, head_pose, neutral_face, similarity
+from autofdp.capture.smoothing import one_euro
+from autofdp.capture.take import CaptureOptions, faps_from_track
+from autofdp.capture.tracking import LandmarkTrack
+from autofdp.cli import main
+from autofdp.fapu import AU
+from tests.conftest import REPO
+
+VIDEO = REPO / "fixtures" / "capture_face.mp4"
+CLIP = REPO / "fixtures" / "capture_face.fap"
+
+
+def _rot(axis: int, angle: float) -> np.ndarray:
+    c, s = np.cos(angle), np.sin(angle)
+    i, j = [(1, 2), (2, 0), (0, 1)][axis]
+    r = np.eye(3)
+    r[i, i] = r[j, j] = c
+    r[i, j], r[j, i] = -s, s
+    return r
+
+
+def _face(seed: int = 0) -> np.ndarray:
+    """A fake neutral: 478 landmarks roughly where a frontal face has them (camera frame, px).
+
+    Pupils, eye corners, lids and mouth corners at face-like places so that the face frame and
+    the FAPU come out (ES0 60 px); the rest scattered over a 120 x 150 x 40 px box.
+    """
+    from autofdp.resources import read_table
+
+    rng = np.random.default_rng(seed)
+    p = rng.uniform([-60, -90, -20], [60, 60, 20], (478, 3))
+    for row in read_table("mediapipe_symmetry.csv"):  # mirror-symmetric, like a face
+        left = int(row["left"])
+        if row["side"] == "pair":
+            p[int(row["right"])] = p[left] * [-1, 1, 1]
+        else:
+            p[left, 0] = 0.0
+    p[473], p[468] = [30, 0, 0], [-30, 0, 0]           # left, right pupil (left = +x)
+    p[[362, 263]] = [[15, 0, 0], [45, 0, 0]]
+    p[[133, 33]] = [[-15, 0, 0], [-45, 0, 0]]
+    for top, bottom, x in ((386, 374, 30), (159, 145, -30)):
+        p[top], p[bottom] = [x, 6, 2], [x, -6, 2]
+    for ids, x in (((385, 387), 30), ((158, 160), -30)):
+        p[list(ids)] = [x, 6, 2]
+    for ids, x in (((380, 373), 30), ((144, 153), -30)):
+        p[list(ids)] = [x, -6, 2]
+    p[[291, 61]] = [[25, -70, 0], [-25, -70, 0]]
+    p[2], p[13], p[14], p[152] = [0, -45, 15], [0, -66, 8], [0, -74, 8], [0, -110, 0]
+    return p
+
+
+def test_one_euro_keeps_a_blink_and_removes_jitter():
+    fps, f = 25.0, 200
+    rng = np.random.default_rng(1)
+    blink = np.zeros(f)
+    blink[100:104] = [0.5, 1.0, 1.0, 0.5]  # a 0.16 s blink of one IRISD0
+    noisy = blink + rng.normal(0, 0.02, f)  # 2 % of the iris of landmark jitter
+    out = one_euro(noisy[:, None], np.ones(f, bool), fps)[:, 0]
+    assert out[100:104].max() > 0.8, "the blink keeps 80 % of its depth"
+    # at rest the jitter falls by more than half
+    assert out[20:90].std() < 0.5 * noisy[20:90].std()
+
+
+def test_one_euro_restarts_after_a_gap():
+    values = np.r_[np.zeros(10), np.full(10, 5.0)][:, None]
+    valid = np.ones(20, bool)
+    valid[9:10] = False  # the face was lost just before the jump
+    out = one_euro(values, valid, 25.0)
+    assert out[10, 0] == 5.0  # a new start, not a glide from 0
+
+
+def test_similarity_recovers_a_known_pose():
+    model = _face()[None]
+    r = _rot(1, 0.3) @ _rot(0, -0.2)
+    target = 1.7 * model @ r.T + np.array([5.0, -3.0, 2.0])
+    scale, rotation, translation = similarity(model, target)
+    assert scale[0] == pytest.approx(1.7)
+    assert np.allclose(rotation[0], r, atol=1e-9)
+    assert np.allclose(translation[0], [5, -3, 2])
+
+
+@pytest.mark.parametrize("fap, axis, angle", [(49, 1, 0.3), (48, 0, 0.2), (50, 2, 0.15),
+                                              (49, 1, -0.25)])
+def test_head_faps_signs(fap, axis, angle):
+    # MPEG-4: yaw about y (+z to +x, the face's own left), pitch about x (+z to -y, down),
+    # roll about z; one rotation at a time comes out in its own FAP only.
+    neutral = neutral_face(_face()[None], np.array([True]), np.array([0]))
+    assert np.allclose(neutral.frame.axes, np.eye(3), atol=1e-9)
+    out = head_faps(_rot(axis, angle)[None], neutral.frame)[0]
+    expected = {48: 0.0, 49: 0.0, 50: 0.0}
+    expected[fap] = angle / AU
+    assert np.allclose(out, [expected[48], expected[49], expected[50]], atol=1e-6)
+
+
+def test_head_faps_composed_like_the_player():
+    # the player turns R = R_yaw @ R_pitch @ R_roll (autofdp.animate.deform.ROTATION_ORDER)
+    neutral = neutral_face(_face()[None], np.array([True]), np.array([0]))
+    r = _rot(1, 0.4) @ _rot(0, 0.2) @ _rot(2, -0.1)
+    assert np.allclose(head_faps(r[None], neutral.frame)[0] * AU, [0.2, 0.4, -0.1])
+
+
+def _track(frames: np.ndarray, found: np.ndarray) -> LandmarkTrack:
+    return LandmarkTrack(points=frames, found=found, iris_valid=found.copy(), detections=1,
+                         size=(640, 480))
+
+
+def test_left_blink_is_19_and_21_and_the_jaw_carries_the_lower_lip():
+    base = _face()
+    frames = np.repeat(base[None], 4, axis=0)
+    frames[1, [386, 385, 387], 1] -= 12  # the face's LEFT upper lid shuts (one IRISD0)
+    frames[2, 152, 1] -= 10              # the chin drops ...
+    frames[2, 14, 1] -= 10               # ... and the lower lip with it
+    take = faps_from_track(_track(frames, np.ones(4, bool)), 25.0, CaptureOptions(
+        neutral_frame=0, smooth=False))
+    v = take.stream.values
+    assert v[1, 19] > 700 and v[1, 21] > 100  # the left lids close (19 upper, 21 lower)
+    assert v[1, 20] == 0 and v[1, 22] == 0    # the right ones do not
+    mns = take.neutral.fapu["MNS0"] / 1024
+    assert v[2, 3] == pytest.approx(10 / mns, abs=1)  # open_jaw
+    assert abs(v[2, 5]) <= 1  # the lower lip moved with the jaw only: FAP 5 is relative to it
+
+
+def test_expressions_are_read_in_the_head_frame():
+    # the whole face turned and moved: no expression FAP may move
+    base = _face()
+    r = _rot(1, 0.35) @ _rot(0, 0.15)
+    frames = np.stack([base, 0.9 * base @ r.T + [20, 10, 0]])
+    take = faps_from_track(_track(frames, np.ones(2, bool)), 25.0,
+                           CaptureOptions(neutral_frame=0, smooth=False))
+    v = take.stream.values[1]
+    assert v[49] == pytest.approx(35000, abs=5) and v[48] == pytest.approx(15000, abs=5)
+    others = [f for f in take.stream.faps_used if f not in (48, 49, 50)]
+    assert np.abs(v[others]).max() <= 1
+
+
+def test_frames_without_a_face_are_masked_out_not_zero(tmp_path):
+    base = _face()
+    frames = np.repeat(base[None], 5, axis=0)
+    found = np.array([True, True, False, True, True])
+    frames[2] = np.nan
+    take = faps_from_track(_track(frames, found), 25.0, CaptureOptions(neutral_frames=2))
+    assert not take.stream.mask[2].any() and take.stream.mask[3].any()
+    from autofdp.animate.fapfile import write_fap
+
+    write_fap(take.stream, tmp_path / "gap.fap")
+    back = read_fap(tmp_path / "gap.fap")
+    assert back.n_frames == 5 and not back.mask[2].any()
+
+
+def test_expression_faps_unit_is_the_neutral_fapu():
+    base = _face()
+    neutral = neutral_face(base[None], np.array([True]), np.array([0]))
+    local = face_coordinates(base[None], neutral)
+    moved = local.copy()
+    moved[0, [336, 296], 1] += neutral.fapu["ENS0"] / 1024 * 100  # left inner brow up 100 ENS
+    v = expression_faps(moved, local[0], neutral.fapu)[0]
+    assert v[31] == pytest.approx(100) and v[32] == 0
+
+
+def test_rigid_landmarks_leave_out_what_expressions_move():
+    moved_by_faps = {152, 13, 14, 386, 374, 159, 145, 336, 107, 291, 61, 10, 151}
+    assert not moved_by_faps & set(RIGID_LANDMARKS.tolist())
+
+
+# ---------------------------------------------------------------- the command
+
+
+def test_cli_capture_writes_a_fap_file_that_fap_info_reads(tmp_path, capsys):
+    out = tmp_path / "take.fap"
+    assert main(["capture", str(VIDEO), "-o", str(out)]) == 0
+    err = capsys.readouterr().err
+    assert "frames" in err and f"wrote {out}" in err
+    truth = read_fap(CLIP)
+    take = read_fap(out)
+    assert take.n_frames == truth.n_frames and take.mask[:, 49].all()
+    # the head turns to the face's own left: positive yaw, the peak within 15 % of the truth's
+    peak, true_peak = take.values[:, 49].max(), truth.values[:, 49].max()
+    assert abs(peak - true_peak) < 0.15 * true_peak
+    assert np.corrcoef(take.values[:, 49], truth.values[:, 49])[0, 1] > 0.95
+    # the jaw opens in its own event (on this painted face the jaw reads low, and turning the
+    # head reads as much: tests/test_capture_corpus.py checks the turn on a sculpted head)
+    assert take.values[:, 3].max() > 50
+    assert main(["fap-info", str(out)]) == 0
+    assert "FAPs:" in capsys.readouterr().out
+
+
+def test_cli_capture_neutral_frame_option(tmp_path):
+    out = tmp_path / "k.fap"
+    assert main(["capture", str(VIDEO), "-o", str(out), "--neutral-frame", "3", "-q"]) == 0
+    assert read_fap(out).n_frames > 0
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--neutral-frame", "100000"], "--neutral-frame 100000: the video has frames"),
+    (["--neutral-frames", "0"], "--neutral-frames must be at least 1"),
+])
+def test_cli_capture_bad_neutral_is_one_line(tmp_path, capsys, args, message):
+    out = tmp_path / "x.fap"
+    assert main(["capture", str(VIDEO), "-o", str(out), "-q", *args]) == 2
+    err = capsys.readouterr().err
+    assert message in err and len(err.strip().splitlines()) == 1
+    assert not out.exists() and list(tmp_path.iterdir()) == []
+
+
+def test_cli_capture_refuses_its_input_and_bad_files(tmp_path, capsys):
+    copy = tmp_path / "video.mp4"
+    copy.write_bytes(VIDEO.read_bytes())
+    before = copy.read_bytes()
+    assert main(["capture", str(copy), "-o", str(copy)]) == 2
+    assert "must end in .fap" in capsys.readouterr().err
+    link = tmp_path / "same.fap"
+    link.symlink_to(copy)
+    assert main(["capture", str(copy), "-o", str(link)]) == 2
+    assert "an input of this run" in capsys.readouterr().err
+    assert copy.read_bytes() == before
+    not_video = tmp_path / "notes.txt"
+    not_video.write_text("hello")
+    assert main(["capture", str(not_video), "-o", str(tmp_path / "a.fap")]) == 2
+    err = capsys.readouterr().err
+    assert "VideoError" in err and "not a video" in err and len(err.strip().splitlines()) == 1
+    assert main(["capture", str(tmp_path / "missing.mp4"), "-o", str(tmp_path / "a.fap")]) == 2
+    assert not (tmp_path / "a.fap").exists()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["notes.txt", "same.fap", "video.mp4"]
+
+
+def test_cli_capture_video_without_a_face(tmp_path, capsys):
+    import imageio_ffmpeg
+
+    video = tmp_path / "blank.mp4"
+    writer = imageio_ffmpeg.write_frames(str(video), (64, 48), fps=10, macro_block_size=16)
+    writer.send(None)
+    for _ in range(5):
+        writer.send(np.full((48, 64, 3), 128, np.uint8).tobytes())
+    writer.close()
+    assert main(["capture", str(video), "-o", str(tmp_path / "a.fap"), "-q"]) == 2
+    assert "no face found in any frame" in capsys.readouterr().err
+    assert not (tmp_path / "a.fap").exists()
