@@ -32,8 +32,8 @@ MESHES = {
     "canonical": SHARED / "meshes" / "mediapipe_canonical" / "canonical_face_model.obj",
 }
 #: The FAPs the acceptance names, by group.
-GROUPS = {"jaw": [3], "lids": [19, 20], "smile": [12, 13, 59, 60], "brows": [31, 32, 33, 34, 35, 36],
-          "head": [48, 49, 50]}
+GROUPS = {"jaw": [3], "lids": [19, 20], "smile": [12, 13, 59, 60],
+          "brows": [31, 32, 33, 34, 35, 36], "head": [48, 49, 50]}
 
 
 def correlations(captured, truth) -> dict[int, float]:
@@ -96,6 +96,23 @@ def round_trip(name: str, work: Path) -> dict:
         if clip == "corpus" and name == "ict":
             figures["speed_640x480_fps"] = speed(video)
     return figures
+
+
+def round_trip_figures(names: list[str]) -> dict[str, float]:
+    """Flat figures for ``benchmarks/run.py``: per mesh, the r of each group's FAPs, the yaw
+    peaks and the speed."""
+    out: dict[str, float] = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        for name in names:
+            for key, value in round_trip(name, Path(tmp)).items():
+                if isinstance(value, dict):
+                    out.update({f"{key}_{fap}": v for fap, v in value.items()
+                                if any(fap in faps for faps in GROUPS.values())})
+                elif isinstance(value, tuple):
+                    out[f"{key}_captured"], out[f"{key}_truth"] = (float(v) for v in value)
+                else:
+                    out[key] = float(value)
+    return out
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -94,6 +94,11 @@ def main(argv: list[str] | None = None) -> int:
         import bench_render
 
         figures.update({f"render_{k}": v for k, v in bench_render.run().items()})
+        import bench_capture
+
+        # capture: the ICT round trips and frames/s at 640x480 (target >= 30)
+        for key, value in bench_capture.round_trip_figures(["ict"]).items():
+            figures[f"capture_{key}"] = value
     import bench_regions
 
     # --quick: without the 420k-vertex subdivided ICT (~20 s)

@@ -12,7 +12,7 @@ import pytest
 
 from autofdp.animate.fapfile import read_fap
 from autofdp.capture.expression import expression_faps, face_coordinates
-from autofdp.capture.pose import RIGID_LANDMARKS, head_faps, head_pose, neutral_face, similarity
+from autofdp.capture.pose import RIGID_LANDMARKS, head_faps, neutral_face, similarity
 from autofdp.capture.smoothing import one_euro
 from autofdp.capture.take import CaptureOptions, faps_from_track
 from autofdp.capture.tracking import LandmarkTrack

@@ -1,0 +1,93 @@
+"""Capture round trip on a corpus head: render known FAPs with autofdp's animate, capture them.
+
+The ICT FaceKit head, labelled, plays ``fixtures/capture_clips.py``'s sides clip (one event at a
+time) at 640 x 480; the capture must give each event on its own side and sign. The figures for
+motion no one here made (the corpus clip, three meshes) are ``benchmarks/bench_capture.py``'s.
+"""
+
+from __future__ import annotations
+
+import sys
+
+import numpy as np
+import pytest
+
+from tests.conftest import REPO, labelled, needs_shared
+
+sys.path.insert(0, str(REPO / "fixtures"))
+
+pytestmark = needs_shared
+
+
+@pytest.fixture(scope="module")
+def ict_sides(tmp_path_factory):
+    import capture_clips
+
+    from autofdp.animate.animation import animate
+    from autofdp.capture.take import capture_video
+    from autofdp.workflow import add_animation_data
+
+    mesh, labels = labelled("ict")
+    rig = add_animation_data(mesh, dict(labels))
+    stream = capture_clips.sides_stream()
+    video = tmp_path_factory.mktemp("capture") / "sides.mp4"
+    animate(mesh, rig, stream, video=video)
+    return stream, capture_video(video).stream
+
+
+def _r(a, b):
+    return float(np.corrcoef(a, b)[0, 1])
+
+
+def _event(name):
+    import capture_clips
+
+    for event, start, n in capture_clips.sides_events():
+        if event == name:
+            return slice(start, start + n)
+    raise KeyError(name)
+
+
+def test_head_yaw_pitch_roll(ict_sides):
+    truth, take = ict_sides
+    for fap in (48, 49, 50):
+        assert _r(take.values[:, fap], truth.values[:, fap]) > 0.9, fap
+    # yaw to the face's own left is positive, its peak (17 deg) within 30 %
+    yaw = take.values[_event("head yaw left"), 49]
+    assert abs(yaw.max() - 30000) < 0.3 * 30000
+    assert take.values[_event("head pitch down"), 48].max() > 0.5 * 20000  # down is positive
+
+
+def test_turning_the_head_does_not_open_the_jaw(ict_sides):
+    truth, take = ict_sides
+    jaw_peak = take.values[_event("jaw"), 3].max()
+    assert _r(take.values[:, 3], truth.values[:, 3]) > 0.8
+    for turn in ("head yaw left", "head pitch down", "head roll"):
+        assert take.values[_event(turn), 3].max() < 0.25 * jaw_peak, turn
+
+
+def test_smile_and_brows(ict_sides):
+    truth, take = ict_sides
+    for fap in (12, 59, 31, 32, 33, 34, 35, 36):
+        assert _r(take.values[:, fap], truth.values[:, fap]) > 0.7, fap
+    # the left smile and the left brow are read on the face's left
+    assert take.values[_event("left smile"), 12].max() > 2 * take.values[_event("left smile"),
+                                                                         13].max()
+    left_brow = _event("left brow")
+    # the model couples the brows: the left one reads higher, not alone
+    assert take.values[left_brow, 31].max() > take.values[left_brow, 32].max()
+
+
+def test_blinks_on_their_own_side(ict_sides):
+    _, take = ict_sides
+    left, right = _event("left blink"), _event("right blink")
+    assert take.values[left, 19].max() > take.values[left, 20].max()
+    assert take.values[right, 20].max() > take.values[right, 19].max()
+
+
+@pytest.mark.xfail(strict=True, reason="the landmark model barely sees the rendered lids shut "
+                   "(about 10 % of a blink on ICT): lids r stays below 0.8")
+def test_lids_correlate(ict_sides):
+    truth, take = ict_sides
+    for fap in (19, 20):
+        assert _r(take.values[:, fap], truth.values[:, fap]) > 0.8
