@@ -2,8 +2,9 @@
 
     python benchmarks/bench_capture.py [--meshes ict makehuman lee_perry_smith] [--out DIR]
 
-For each mesh: label it, render ``fixtures/capture_clips.py``'s clips with autofdp's own
-animate (640x480, 25 frames/s), capture them, and print per FAP the Pearson r against the FAPs
+For each mesh: label it, render ``fixtures/capture_clips.py``'s clips as autofdp's own animate
+does (640x480, 25 frames/s; ``render_clip``: an untextured mesh's eyeballs get a drawn iris, as a
+camera would see one), capture them, and print per FAP the Pearson r against the FAPs
 that made the video, the peak head yaw in degrees against the truth, and the largest jaw reading
 while the head turns. ``corpus`` is motion no one here made (Xface, VREng); ``sides`` the
 project's own one-event-at-a-time clip. Speed: decoding, tracking and FAPs of the 640x480 corpus
@@ -48,13 +49,12 @@ def correlations(captured, truth) -> dict[int, float]:
 
 
 def render(mesh_path: Path, rig_path: Path, stream, out: Path) -> Path:
-    from autofdp.animate.fapfile import write_fap
-    from autofdp.workflow import animate_to_files
+    import capture_clips
 
-    fap = out.with_suffix(".fap")
-    write_fap(stream, fap)
-    animate_to_files(mesh_path, rig_path, fap, video=out, sheet=out.with_suffix(".png"))
-    return out
+    from autofdp.animate.fapfile import write_fap
+
+    write_fap(stream, out.with_suffix(".fap"))
+    return capture_clips.render_clip(mesh_path, rig_path, stream, out)
 
 
 def speed(video: Path) -> float:

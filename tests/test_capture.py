@@ -134,6 +134,35 @@ def test_left_blink_is_19_and_21_and_the_jaw_carries_the_lower_lip():
     assert abs(v[2, 5]) <= 1  # the lower lip moved with the jaw only: FAP 5 is relative to it
 
 
+def _eye_points(face: np.ndarray) -> np.ndarray:
+    """The iris model's 71 points per eye where the face's mesh has them, ``(2, 71, 3)``."""
+    from autofdp.detect.landmarks import EYE_MODEL_LANDMARKS
+
+    return face[EYE_MODEL_LANDMARKS].copy()
+
+
+def test_lids_read_from_the_iris_model_per_eye():
+    # the iris model's contour shuts the face's LEFT eye; the mesh's lids stay where they were
+    # (the face-mesh model barely moves them), so the FAPs must come from the eye points
+    from autofdp.detect.landmarks import EYE_MODEL_LANDMARKS
+
+    base = _face()
+    frames = np.repeat(base[None], 3, axis=0)
+    eyes = np.repeat(_eye_points(base)[None], 3, axis=0)
+    upper = [k for k, i in enumerate(EYE_MODEL_LANDMARKS[1]) if i in (384, 385, 386, 387, 388)]
+    eyes[1, 1, upper, 1] -= 12                     # frame 1: the left eye's upper lid, 1 IRISD0
+    eyes[2] *= 1.5                                 # frame 2: the same eye, seen 1.5x larger
+    eyes[2, :, :, 1] += 3                          # and moved: not a closing
+    track = _track(frames, np.ones(3, bool))
+    track.eye_points = eyes
+    v = faps_from_track(track, 25.0, CaptureOptions(neutral_frame=0, smooth=False)).stream.values
+    # the fake face's IRISD0 is its lids' 12 px: a full closing is 1024, 4/5 of it upper
+    assert v[1, 19] == pytest.approx(0.8 * 1024, rel=0.15)   # left upper lid
+    assert v[1, 21] == pytest.approx(0.2 * 1024, rel=0.15)   # left lower lid
+    assert v[1, 20] == 0 and v[1, 22] == 0                   # the right eye stays open
+    assert np.abs(v[2, 19:23]).max() <= 2                    # a larger eye is no closing
+
+
 def test_expressions_are_read_in_the_head_frame():
     # the whole face turned and moved: no expression FAP may move
     base = _face()

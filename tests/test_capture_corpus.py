@@ -1,7 +1,8 @@
 """Capture round trip on a corpus head: render known FAPs with autofdp's animate, capture them.
 
 The ICT FaceKit head, labelled, plays ``fixtures/capture_clips.py``'s sides clip (one event at a
-time) at 640 x 480; the capture must give each event on its own side and sign. The figures for
+time) at 640 x 480, its eyeballs with a drawn iris (``capture_clips.render_clip``); the capture
+must give each event on its own side and sign. The figures for
 motion no one here made (the corpus clip, three meshes) are ``benchmarks/bench_capture.py``'s.
 """
 
@@ -23,15 +24,15 @@ pytestmark = needs_shared
 def ict_sides(tmp_path_factory):
     import capture_clips
 
-    from autofdp.animate.animation import animate
     from autofdp.capture.take import capture_video
     from autofdp.workflow import add_animation_data
 
     mesh, labels = labelled("ict")
     rig = add_animation_data(mesh, dict(labels))
     stream = capture_clips.sides_stream()
-    video = tmp_path_factory.mktemp("capture") / "sides.mp4"
-    animate(mesh, rig, stream, video=video)
+    # drawn irises: the corpus eyeballs are plain, and the iris model reads a blink off the iris
+    video = capture_clips.render_clip(mesh, rig, stream,
+                                      tmp_path_factory.mktemp("capture") / "sides.mp4")
     return stream, capture_video(video).stream
 
 

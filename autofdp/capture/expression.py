@@ -8,6 +8,10 @@ Which landmarks stand for each feature point, and how much of the jaw's motion a
 jaw carries (taken out, since MPEG-4's lower-lip FAPs are relative to the jaw), is
 ``autofdp/data/capture_landmarks.csv``. The gaze (23-26) is the iris centre's offset from the
 middle of its eye corners, read as a turn of an eyeball of an adult's radius.
+
+The lids (19-22) are read from the iris model's eye contour when the track has it
+(:func:`lid_faps`): that model runs on each eye alone, so it sees one eye close while the other
+stays open, where the face-mesh model moves both lids together and sees a tenth of a blink.
 """
 
 from __future__ import annotations
@@ -42,6 +46,12 @@ LID_PAIRS = ((19, 21), (20, 22))
 #: The share of a closing the upper lid makes (a blink: the upper lid travels about four fifths of
 #: the way, the lower one the rest).
 UPPER_LID_SHARE = 0.8
+#: The iris model's eye points read for the lids: the upper and lower lid away from the corners
+#: (indices into its 71 points, :data:`autofdp.detect.landmarks.EYE_MODEL_LANDMARKS`), and the
+#: two corners.
+EYE_MODEL_UPPER = (10, 11, 12, 13, 14)
+EYE_MODEL_LOWER = (2, 3, 4, 5, 6)
+EYE_MODEL_CORNERS = (0, 8)
 
 
 @dataclass(frozen=True)
@@ -78,6 +88,60 @@ def measures() -> tuple[Measure, ...]:
 #: Every FAP capture writes: the translations above, the gaze, and the head (48-50).
 def captured_faps() -> list[int]:
     return sorted([m.fap for m in measures()] + list(GAZE) + [48, 49, 50])
+
+
+def eye_aspect(eye_points: np.ndarray) -> np.ndarray:
+    """Each eye's opening over its width, from the iris model's points.
+
+    Parameters
+    ----------
+    eye_points : (f, 2, 71, 3) float
+        The track's eye points (camera frame, px; :class:`~autofdp.capture.tracking.LandmarkTrack`).
+
+    Returns
+    -------
+    (f, 2) float
+        Mean upper-lid height minus mean lower-lid height, across the corner line, over the
+        corner distance, all in the image plane. The model predicts the contour in units of its
+        crop, which is the eye's width: this ratio is what it measures, and it is independent of
+        the head's distance and of an in-plane tilt.
+    """
+    xy = eye_points[..., :2]
+    a, b = xy[:, :, EYE_MODEL_CORNERS[0]], xy[:, :, EYE_MODEL_CORNERS[1]]
+    width = np.linalg.norm(b - a, axis=-1)
+    across = np.stack([-(b - a)[..., 1], (b - a)[..., 0]], axis=-1) / width[..., None]
+    # the face's right eye (0) runs outer -> inner corner to the image's right, its left eye (1)
+    # inner -> outer: "across" points up the face for eye 0 and down for eye 1 (camera y is up)
+    opening = ((xy[:, :, list(EYE_MODEL_UPPER)].mean(axis=2)
+                - xy[:, :, list(EYE_MODEL_LOWER)].mean(axis=2)) * across).sum(axis=-1)
+    return opening * np.array([1.0, -1.0]) / width
+
+
+def lid_faps(aspect: np.ndarray, neutral_aspect: np.ndarray, neutral_width: np.ndarray,
+             irisd0: float) -> np.ndarray:
+    """FAPs 19-22 from each eye's opening (:func:`eye_aspect`), relative to the neutral.
+
+    Parameters
+    ----------
+    aspect : (f, 2) float
+        Per frame, the face's right eye then its left.
+    neutral_aspect : (2,) float
+        The same on the neutral.
+    neutral_width : (2,) float
+        Each eye's width on the neutral, pixels (the length the aspect is a fraction of).
+    irisd0 : float
+        IRISD0 of the neutral, pixels.
+
+    Returns
+    -------
+    (f, 4) float
+        FAPs 19, 20, 21, 22 in IRISD/1024: a closing shared :data:`UPPER_LID_SHARE` to the upper
+        lid (19 the face's left eye, 20 its right), the rest to the lower (21, 22).
+    """
+    closing = (neutral_aspect[None] - aspect) * neutral_width[None] / (irisd0 / 1024.0)
+    right, left = closing[:, 0], closing[:, 1]
+    return np.column_stack([UPPER_LID_SHARE * left, UPPER_LID_SHARE * right,
+                            (1 - UPPER_LID_SHARE) * left, (1 - UPPER_LID_SHARE) * right])
 
 
 def face_coordinates(points: np.ndarray, neutral: NeutralFace) -> np.ndarray:

@@ -9,14 +9,25 @@ from dataclasses import dataclass
 import numpy as np
 
 from autofdp.animate.fapstream import N_COLUMNS, FapStream
-from autofdp.capture.expression import captured_faps, expression_faps, face_coordinates
+from autofdp.capture.expression import (
+    EYE_MODEL_CORNERS,
+    captured_faps,
+    expression_faps,
+    eye_aspect,
+    face_coordinates,
+    lid_faps,
+)
 from autofdp.capture.footage import open_video
 from autofdp.capture.pose import HeadPose, NeutralFace, head_faps, head_pose, neutral_face
-from autofdp.capture.smoothing import one_euro
+from autofdp.capture.smoothing import MIN_CUTOFF, one_euro
 from autofdp.capture.tracking import FaceTracker, LandmarkTrack, track_frames
 from autofdp.errors import VideoError
 from autofdp.fapu import AU
 
+#: The lids' One Euro cutoff at rest, Hz: a blink lasts 3-4 frames at 25 frames/s, and the 1.5 Hz
+#: of the other FAPs took 0.03-0.06 off the lids' correlation in the round trips; the iris
+#: model's contour jitters less than the face mesh's lids.
+LID_MIN_CUTOFF = 4.0
 #: Neutral frames by default: the first 10 with a face (0.4 s at 25 frames/s).
 NEUTRAL_FRAMES = 10
 
@@ -97,6 +108,8 @@ def faps_from_track(track: LandmarkTrack, fps: float, options: CaptureOptions = 
     local = face_coordinates(pose.to_neutral(track.points[found]), neutral)
     neutral_local = face_coordinates(neutral.points[None], neutral)[0]
     values[found] = expression_faps(local, neutral_local, neutral.fapu)
+    if track.eye_points is not None:
+        values[found, 19:23] = eye_model_lids(track.eye_points, found, neutral)
     values[found, 48:51] = angles[found] / AU
     faps = captured_faps()
     if options.smooth:
@@ -111,11 +124,25 @@ def faps_from_track(track: LandmarkTrack, fps: float, options: CaptureOptions = 
     return Take(stream=stream, track=track, neutral=neutral, angles=angles)
 
 
+def eye_model_lids(eye_points: np.ndarray, found: np.ndarray, neutral: NeutralFace
+                   ) -> np.ndarray:
+    """FAPs 19-22 ``(found frames, 4)`` from the iris model's eye contours ``(f, 2, 71, 3)``.
+
+    The neutral opening and width of each eye are the means over the neutral's frames.
+    """
+    aspect = eye_aspect(eye_points[found])
+    rest = eye_points[neutral.frames]
+    first, last = EYE_MODEL_CORNERS  # the corners, per eye
+    width = np.linalg.norm(rest[:, :, last, :2] - rest[:, :, first, :2], axis=-1).mean(axis=0)
+    return lid_faps(aspect, eye_aspect(rest).mean(axis=0), width, neutral.fapu["IRISD0"])
+
+
 def smooth_faps(values: np.ndarray, faps: list[int], valid: np.ndarray, fps: float
                 ) -> np.ndarray:
     """One Euro filter of FAP columns ``values (f, len(faps))``, in reference units."""
     scale = np.array([1e5 if f in (23, 24, 25, 26, 48, 49, 50) else 1024.0 for f in faps])
-    return one_euro(values / scale, valid, fps) * scale
+    cutoff = np.array([LID_MIN_CUTOFF if 19 <= f <= 22 else MIN_CUTOFF for f in faps])
+    return one_euro(values / scale, valid, fps, min_cutoff=cutoff) * scale
 
 
 def capture_video(

@@ -13,7 +13,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from autofdp.detect.landmarks import LANDMARK_COUNT, FaceLandmarks, LandmarkDetector
+from autofdp.detect.landmarks import (
+    EYE_MODEL_LANDMARKS,
+    EYE_MODEL_POINTS,
+    LANDMARK_COUNT,
+    FaceLandmarks,
+    LandmarkDetector,
+)
 
 
 @dataclass
@@ -34,6 +40,12 @@ class LandmarkTrack:
         How many frames ran the face detector (the first, and each one after the face was lost).
     size : (int, int)
         Image width, height, pixels.
+    eye_points : (f, 2, 71, 3) float64
+        Per frame, the iris model's eye contours and brows (the face's right eye first; point k
+        of an eye stands for face-mesh landmark :data:`EYE_MODEL_LANDMARKS` ``[eye, k]``), in
+        the same camera frame; the depth is that of the mesh landmark each point stands for (the
+        iris model's own depth is relative to its crop). NaN without a face; None when not
+        measured (the lids are then read off the face mesh).
     """
 
     points: np.ndarray
@@ -41,6 +53,7 @@ class LandmarkTrack:
     iris_valid: np.ndarray
     detections: int
     size: tuple[int, int]
+    eye_points: np.ndarray | None = None
 
     @property
     def n_frames(self) -> int:
@@ -50,6 +63,15 @@ class LandmarkTrack:
 def camera_points(landmarks: FaceLandmarks) -> np.ndarray:
     """``(478, 3)`` right-handed camera-frame points (x right, y up, z toward the camera), px."""
     return np.column_stack([landmarks.xy[:, 0], -landmarks.xy[:, 1], -landmarks.z])
+
+
+def camera_eye_points(landmarks: FaceLandmarks) -> np.ndarray:
+    """``(2, 71, 3)`` the iris model's eye points in the frame of :func:`camera_points`, px.
+
+    The depth of each is its mesh landmark's (:data:`EYE_MODEL_LANDMARKS`).
+    """
+    xy = landmarks.eye_contours
+    return np.stack([xy[..., 0], -xy[..., 1], -landmarks.z[EYE_MODEL_LANDMARKS]], axis=-1)
 
 
 class FaceTracker:
@@ -89,15 +111,17 @@ def track_frames(
     ``progress(done)`` is called after every frame.
     """
     tracker = tracker or FaceTracker()
-    points, found, iris = [], [], []
+    points, found, iris, eyes = [], [], [], []
     size = (0, 0)
     for k, image in enumerate(frames):
         size = (int(image.shape[1]), int(image.shape[0]))
         result = tracker(image)
         if result:
             points.append(camera_points(result))
+            eyes.append(camera_eye_points(result))
         else:
             points.append(np.full((LANDMARK_COUNT, 3), np.nan))
+            eyes.append(np.full((2, EYE_MODEL_POINTS, 3), np.nan))
         found.append(bool(result))
         iris.append(bool(result) and result.iris_valid)
         if progress is not None:
@@ -108,4 +132,5 @@ def track_frames(
         iris_valid=np.array(iris, bool),
         detections=tracker.detections,
         size=size,
+        eye_points=np.array(eyes, float).reshape(-1, 2, EYE_MODEL_POINTS, 3),
     )

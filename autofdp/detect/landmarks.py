@@ -43,6 +43,8 @@ __all__ = [
     "MESH_COUNT",
     "RIGHT_IRIS",
     "LEFT_IRIS",
+    "EYE_MODEL_LANDMARKS",
+    "EYE_MODEL_POINTS",
     "landmark_confidence",
 ]
 
@@ -99,6 +101,24 @@ PRESENCE_THRESHOLD = 0.5
 _IRIS_SIZE = 64
 _IRIS_ROI_SCALE = 2.3
 _EYE_CORNERS = ((33, 133), (362, 263))  # (image-left corner, image-right corner) per eye
+#: Points of the iris model's eye contour output per eye.
+EYE_MODEL_POINTS = 71
+#: The face-mesh landmark each of the iris model's 71 eye points stands for, ``(2, 71)``: the
+#: face's right eye (the model's own), then its left (the mirrored crop, mirrored back). Per eye:
+#: the lid contour (9 lower from corner to corner, 7 upper), three halos around it, the brow.
+#: MediaPipe's ``UpdateFaceLandmarksCalculator`` (iris_tracking) writes them over the mesh's.
+EYE_MODEL_LANDMARKS = np.array([
+    [33, 7, 163, 144, 145, 153, 154, 155, 133, 246, 161, 160, 159, 158, 157, 173,
+     130, 25, 110, 24, 23, 22, 26, 112, 243, 247, 30, 29, 27, 28, 56, 190,
+     226, 31, 228, 229, 230, 231, 232, 233, 244, 113, 225, 224, 223, 222, 221, 189,
+     35, 124, 46, 53, 52, 65, 143, 111, 117, 118, 119, 120, 121, 128, 245, 156,
+     70, 63, 105, 66, 107, 55, 193],
+    [263, 249, 390, 373, 374, 380, 381, 382, 362, 466, 388, 387, 386, 385, 384, 398,
+     359, 255, 339, 254, 253, 252, 256, 341, 463, 467, 260, 259, 257, 258, 286, 414,
+     446, 261, 448, 449, 450, 451, 452, 453, 464, 342, 445, 444, 443, 442, 441, 413,
+     265, 353, 276, 283, 282, 295, 372, 340, 346, 347, 348, 349, 350, 357, 465, 383,
+     300, 293, 334, 296, 336, 285, 417],
+])
 
 
 def _sigmoid(x: np.ndarray) -> np.ndarray:
