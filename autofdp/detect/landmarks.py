@@ -43,6 +43,8 @@ __all__ = [
     "MESH_COUNT",
     "RIGHT_IRIS",
     "LEFT_IRIS",
+    "EYE_MODEL_LANDMARKS",
+    "EYE_MODEL_POINTS",
     "landmark_confidence",
 ]
 
@@ -99,6 +101,24 @@ PRESENCE_THRESHOLD = 0.5
 _IRIS_SIZE = 64
 _IRIS_ROI_SCALE = 2.3
 _EYE_CORNERS = ((33, 133), (362, 263))  # (image-left corner, image-right corner) per eye
+#: Points of the iris model's eye contour output per eye.
+EYE_MODEL_POINTS = 71
+#: The face-mesh landmark each of the iris model's 71 eye points stands for, ``(2, 71)``: the
+#: face's right eye (the model's own), then its left (the mirrored crop, mirrored back). Per eye:
+#: the lid contour (9 lower from corner to corner, 7 upper), three halos around it, the brow.
+#: MediaPipe's ``UpdateFaceLandmarksCalculator`` (iris_tracking) writes them over the mesh's.
+EYE_MODEL_LANDMARKS = np.array([
+    [33, 7, 163, 144, 145, 153, 154, 155, 133, 246, 161, 160, 159, 158, 157, 173,
+     130, 25, 110, 24, 23, 22, 26, 112, 243, 247, 30, 29, 27, 28, 56, 190,
+     226, 31, 228, 229, 230, 231, 232, 233, 244, 113, 225, 224, 223, 222, 221, 189,
+     35, 124, 46, 53, 52, 65, 143, 111, 117, 118, 119, 120, 121, 128, 245, 156,
+     70, 63, 105, 66, 107, 55, 193],
+    [263, 249, 390, 373, 374, 380, 381, 382, 362, 466, 388, 387, 386, 385, 384, 398,
+     359, 255, 339, 254, 253, 252, 256, 341, 463, 467, 260, 259, 257, 258, 286, 414,
+     446, 261, 448, 449, 450, 451, 452, 453, 464, 342, 445, 444, 443, 442, 441, 413,
+     265, 353, 276, 283, 282, 295, 372, 340, 346, 347, 348, 349, 350, 357, 465, 383,
+     300, 293, 334, 296, 336, 285, 417],
+])
 
 
 def _sigmoid(x: np.ndarray) -> np.ndarray:
@@ -533,6 +553,46 @@ class LandmarkDetector:
                 "second landmark pass rejected (presence %.2f); keeping the first", presence2
             )
 
+        return self._with_iris(image, xy, z, score, presence, np.asarray(box, float))
+
+    def track(self, image: np.ndarray, previous: FaceLandmarks) -> FaceLandmarks:
+        """The face's landmarks on the crop the previous frame's landmarks give, no detector run.
+
+        MediaPipe's tracking: the landmark model runs once on the previous landmarks' box,
+        enlarged 1.5x and rotated by the line from landmark 33 to 263 (the crop of the second
+        pass of :meth:`detect`), then the iris model on each eye. A face that moved out of the
+        crop gets a low presence score: the result is then falsy and the caller detects again.
+
+        Parameters
+        ----------
+        image : (h, w, 3) uint8
+            RGB image (the next frame).
+        previous : FaceLandmarks
+            A successful detection or track on the previous frame (``xy (478, 2)`` px).
+
+        Returns
+        -------
+        FaceLandmarks
+            Truthy on success (``face_score`` is the previous one, ``box`` the landmarks' box);
+            falsy with a ``reason`` when the landmark model sees no face in the crop.
+        """
+        image = _check_image(image)
+        if not previous:
+            raise ValueError("track() needs a successful previous detection")
+        mesh_xy = previous.xy[:MESH_COUNT]
+        roi = _roi_from_points(mesh_xy, mesh_xy[33], mesh_xy[263], _MESH_ROI_SCALE)
+        xy, z, presence = self._run_mesh(image, roi)
+        box = np.concatenate([xy.min(axis=0), xy.max(axis=0)])
+        if presence < self.presence_threshold:
+            return FaceLandmarks.none(
+                f"the landmark model lost the face (presence {presence:.2f})",
+                face_score=previous.face_score, presence=presence, box=box,
+            )
+        return self._with_iris(image, xy, z, previous.face_score, presence, box)
+
+    def _with_iris(self, image: np.ndarray, xy: np.ndarray, z: np.ndarray, score: float,
+                   presence: float, box: np.ndarray) -> FaceLandmarks:
+        """The 468 mesh points ``xy (468, 2)``, ``z (468,)`` completed by the iris model."""
         all_xy = np.zeros((LANDMARK_COUNT, 2))
         all_z = np.zeros(LANDMARK_COUNT)
         all_xy[:MESH_COUNT] = xy
@@ -559,7 +619,7 @@ class LandmarkDetector:
             face_score=score,
             presence=presence,
             iris_valid=iris_ok,
-            box=np.asarray(box, float),
+            box=box,
             eye_contours=np.stack(contours),
         )
 
