@@ -70,6 +70,7 @@ from autofdp.label.views import (
 )
 from autofdp.render.camera import Camera, framing_camera
 from autofdp.render.raycast import SurfaceCaster
+from autofdp.render.shading import STYLES, style_colors
 from autofdp.resources import fdp_points
 
 logger = logging.getLogger(__name__)
@@ -151,11 +152,53 @@ def label_mesh(mesh: FaceMesh, options: LabelOptions | None = None) -> dict:
     detector = LandmarkDetector()
     if options.hints is not None:
         return _label_with_hints(mesh, detector, options, stage)
+    surface = mesh.surface
+    if not surface:
+        raise MeshError(surface.problem)
+    # The plain look first; the others (slower: an occlusion term is cast per vertex) only
+    # when the detector does not find the face or the self-check doubts the labelling, so a
+    # face the detector is sure of is labelled as it always was.
+    best, best_rank, failure = None, None, None
+    for style in (None, *STYLES):
+        colors = None if style is None else style_colors(style, mesh.vertices, surface.faces)
+        try:
+            rig = _label_styled(mesh, detector, options, stage, colors)
+        except MeshError as error:  # the surface was checked above: the face was not found
+            failure = failure or error
+            if style is not None:
+                stage("style", f"{style} look: {error}")
+            continue
+        doubts = rig["labelling"]["doubts"]
+        rank = (len(doubts), -median_confidence(rig))
+        if style is not None:
+            rig["labelling"]["notes"].append(
+                f"labelled on the {style} look (render/shading.py): the detector was unsure "
+                "of the plain one")
+            stage("style", f"{style} look: {len(doubts)} doubts, median confidence "
+                           f"{-rank[1]:.2f}")
+        if best_rank is None or rank < best_rank:
+            best, best_rank = rig, rank
+        if not doubts:
+            break
+    if best is None:
+        raise failure
+    return best
+
+
+def median_confidence(rig: dict) -> float:
+    """The median confidence of the rig's FDPs (0 when it has none)."""
+    values = [float(e["confidence"]) for e in rig["fdp"].values()]
+    return float(np.median(values)) if values else 0.0
+
+
+def _label_styled(mesh: FaceMesh, detector: LandmarkDetector, options: LabelOptions,
+                  stage: _Stage, colors: np.ndarray | None) -> dict:
+    """One labelling of ``mesh`` drawn with per-vertex ``colors`` (None = the plain look)."""
     rotation = np.eye(3) if options.orientation is None else np.asarray(options.orientation)
     if options.auto_orient:
-        rotation, score = choose_orientation(mesh, detector)
+        rotation, score = choose_orientation(mesh, detector, colors)
         stage("orient", f"orientation chosen from 24 (face score {score:.2f})")
-    scene = LabelScene(mesh, rotation, options.image_size)
+    scene = LabelScene(mesh, rotation, options.image_size, colors)
     try:
         return _label(scene, detector, options, stage)
     finally:

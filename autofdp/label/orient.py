@@ -150,7 +150,7 @@ def _face_shape_score(points: np.ndarray) -> float:
 
 
 def choose_orientation(
-    mesh: FaceMesh, detector: LandmarkDetector
+    mesh: FaceMesh, detector: LandmarkDetector, vertex_colors: np.ndarray | None = None
 ) -> tuple[np.ndarray, float]:
     """The axis orientation whose whole-mesh view shows the face most surely from the front.
 
@@ -158,7 +158,8 @@ def choose_orientation(
     image windows for a small face (a full body) runs only when no whole view shows one that
     the landmark model confirms. The candidates the detector accepts are ranked by
     :func:`_facing_score`, on the whole view or, for a small face, on a view re-framed on it;
-    the best is then turned a little while the face looks squarer.
+    the best is then turned a little while the face looks squarer. ``vertex_colors (n, 3)``
+    (file order, optional) draw the mesh in another look (:mod:`autofdp.render.shading`).
     """
     size = 256
     surface = mesh.surface
@@ -166,8 +167,8 @@ def choose_orientation(
         raise MeshError(surface.problem)
     used = np.unique(surface.faces)
     caster = SurfaceCaster(mesh.vertices, surface.faces)
-    with Renderer(render_view(mesh, surface) if surface.changed else mesh, size, size
-                  ) as renderer:
+    with Renderer(render_view(mesh, surface) if surface.changed else mesh, size, size,
+                  vertex_colors) as renderer:
         views = []
         for rotation in axis_orientations():
             vertices = mesh.vertices @ rotation.T

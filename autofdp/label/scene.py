@@ -47,13 +47,17 @@ class LabelScene:
     notes : list of str
         One line per repair or choice, for the rig's ``labelling.notes``.
 
+    ``vertex_colors (n, 3)`` (file order, optional) draw the mesh in another look than the
+    labelling's lit skin (:mod:`autofdp.render.shading`).
+
     Raises
     ------
     MeshError
         When the mesh is a triangle soup that cannot be welded into a surface.
     """
 
-    def __init__(self, mesh: FaceMesh, rotation: np.ndarray, size: int) -> None:
+    def __init__(self, mesh: FaceMesh, rotation: np.ndarray, size: int,
+                 vertex_colors: np.ndarray | None = None) -> None:
         surface = mesh.surface
         if not surface:
             raise MeshError(surface.problem)
@@ -68,7 +72,7 @@ class LabelScene:
         self.used = np.unique(self.faces)
         self.size = size
         self.renderer = Renderer(render_view(mesh, surface) if surface.changed else mesh,
-                                 size, size)
+                                 size, size, vertex_colors)
         self.caster = SurfaceCaster(self.vertices, self.faces)
         self._drawn = self.vertices
 
