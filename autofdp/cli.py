@@ -80,6 +80,11 @@ def label_command(args: argparse.Namespace) -> int:
         overview=not args.no_overview,
         report=report,
     )
+    return _doubt_status(rig, rig_path)
+
+
+def _doubt_status(rig: dict, rig_path: Path) -> int:
+    """Print the rig's doubts (even with --quiet); 0, or :data:`DOUBTFUL` when there are some."""
     doubts = rig["labelling"].get("doubts", [])
     if not doubts:
         return 0
@@ -99,6 +104,19 @@ DOUBTFUL = 4
 
 def review_command(args: argparse.Namespace) -> int:
     """``autofdp review``: open the review window."""
+    if args.hints:
+        from autofdp.review.hint_window import pick_hints
+        from autofdp.workflow import hints_then_label
+
+        mesh_path = Path(args.mesh)
+        rig_path = Path(args.rig) if args.rig else mesh_path.with_suffix(".rig.json")
+        rig = hints_then_label(mesh_path, Path(args.hints), rig_path, texture=args.texture,
+                               pick=lambda m, h: pick_hints(m, h, texture=args.texture),
+                               report=Reporter(False))
+        return 1 if rig is None else _doubt_status(rig, rig_path)
+    if not args.rig:
+        raise AutofdpError("review: give the rig to review, or --hints HINTS.json to click the "
+                           "five hints of a head that labelling failed on (or doubted)")
     from autofdp.review.window import run_review
 
     return run_review(Path(args.mesh), Path(args.rig), texture=args.texture)
@@ -224,7 +242,12 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("review", parents=[common], help="check and correct the labels in a window")
     p.add_argument("mesh")
-    p.add_argument("rig")
+    p.add_argument("rig", nargs="?",
+                   help="the rig to review (with --hints: the rig to write, default MESH.rig.json)")
+    p.add_argument("--hints", metavar="HINTS.json",
+                   help="click the two eye centres, the nose tip and the two mouth corners, "
+                   "write them to HINTS.json and label the mesh with them (for a head labelling "
+                   "failed on or doubted)")
     _add_mesh_options(p)
     p.set_defaults(func=review_command)
 

@@ -122,6 +122,35 @@ def label_to_files(
     return rig
 
 
+def hints_then_label(
+    mesh_path: Path,
+    hints_path: Path,
+    rig_path: Path,
+    *,
+    pick: Callable[[Path, Path], Path | None],
+    texture: str | None = None,
+    report: Report = _quiet,
+) -> dict | None:
+    """Ask for the five hints, write them to ``hints_path``, and label ``mesh_path`` with them.
+
+    ``pick(mesh_path, hints_path)`` collects and writes the hints (the review window,
+    :func:`autofdp.review.hint_window.pick_hints`) and returns the file, or None when the user
+    quit. Every output path is checked before the window opens. Returns the rig (None: quit).
+    """
+    overview_path, regions_path = picture_paths(rig_path)
+    check_output_paths(
+        {"--hints": ("rig", hints_path), "the rig": ("rig", rig_path),
+         f"the overview picture {overview_path.name}": ("picture", overview_path),
+         f"the regions picture {regions_path.name}": ("picture", regions_path)},
+        mesh_inputs(mesh_path, texture),
+    )
+    if pick(mesh_path, hints_path) is None:
+        report("no hints written: the window was closed before all five were placed")
+        return None
+    report(f"wrote {hints_path}; labelling with it")
+    return label_to_files(mesh_path, rig_path, texture=texture, hint=hints_path, report=report)
+
+
 def load_mesh_and_rig(mesh_path: Path, rig_path: Path, texture: str | None = None
                       ) -> tuple[FaceMesh, dict]:
     """Load a mesh and its rig, checking they belong together."""

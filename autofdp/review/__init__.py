@@ -8,4 +8,7 @@
   ``SurfacePicker``, ``face_view`` (the opening view on the head).
 - :mod:`autofdp.review.x11`: the window title through Xlib, the display check.
 - :mod:`autofdp.review.window`: ``ReviewWindow`` and ``run_review`` (the Open3D window).
+- :mod:`autofdp.review.hint_picker`: ``HintPicker`` (the five hints clicked, in order, undo,
+  the hint file; no GUI); :mod:`autofdp.review.hint_window`: ``HintWindow``, ``pick_hints``
+  (``autofdp review MESH --hints hints.json``).
 """
