@@ -21,7 +21,6 @@ import numpy as np
 
 from autofdp.fapu import FaceFrame
 from autofdp.resources import fap_table, read_table
-from autofdp.rig.falloff import smoothstep
 
 logger = logging.getLogger(__name__)
 
@@ -182,72 +181,11 @@ def build_tables(regions: Mapping, rig: Mapping, *, exclude: Collection[int] = (
     out = {}
     for group in groups_of(faps):
         group_regions = [regions[translation_faps()[fap][0]] for fap in group]
-        members = {translation_faps()[fap][0] for fap in group}
-        _, _, direction = translation_faps()[group[0]]
-        moves = [direction] + ([(0.0, 0.0, 1.0)] if any(f in motion_fields() for f in group)
-                               else [])
-        # The other groups' points that are moved along an axis this group moves them along
-        # too (either way; a surface field also moves them in depth): a corner raised up must
-        # not lift the lip's middle, which its own FAP moves up or down.
-        along = sorted({translation_faps()[f][0] for f in faps
-                        if translation_faps()[f][0] not in members
-                        and max(abs(np.dot(translation_faps()[f][2], m)) for m in moves) > 0.5})
-        others = [regions[i] for i in along]
         for fap, region, weights in zip(group, group_regions, blend_group(group_regions),
                                         strict=True):
-            weights = weights * clear_of(region, others)
             out[fap] = build_table(fap, region.vertices, weights, frame, normals)
     logger.debug("%d FaceDefTables", len(out))
     return out
-
-
-#: A region fades to 0 at another FAP-driven point over this fraction of the distance between
-#: the two points (geodesic, in the region), so that every point moves by its own FAPs only.
-CLEAR_FRACTION = 0.5
-
-
-def clear_of(region, others: Sequence) -> np.ndarray:
-    """Factor per region vertex that is 0 at each of ``others``' points the region reaches.
-
-    Other groups' FAPs move other points along the same axis (a mouth corner up, the upper
-    lip's middle down): a corner's region reaching the lip's middle would move it too, and an
-    expression, which sends both, would not put either where its values say. The fade
-    is smooth (``smoothstep`` over :data:`CLEAR_FRACTION` of the distance between the points),
-    so the skin around the other point dips gently rather than one vertex staying still.
-
-    Parameters
-    ----------
-    region : Region
-        The region to clear.
-    others : sequence of Region
-        The regions of the driven points of other groups (their ``distances`` are geodesic
-        distances from their points).
-
-    Returns
-    -------
-    (k,) float64
-        In [0, 1], 1 at the region's own FDP.
-    """
-    ids = np.asarray(region.vertices, np.int64)
-    order = np.argsort(ids)
-    sorted_ids = ids[order]
-
-    def index_of(vertices: np.ndarray) -> np.ndarray:
-        """Position of each vertex in the region, -1 where it is not in it."""
-        at = np.minimum(np.searchsorted(sorted_ids, vertices), len(ids) - 1)
-        return np.where(sorted_ids[at] == vertices, order[at], -1)
-
-    factor = np.ones(len(ids))
-    for other in others:
-        point = int(index_of(np.array([int(other.vertex)]))[0])
-        if point < 0 or not region.distances[point] > 0:
-            continue  # outside this region, or this region's own point (welded copies)
-        at = index_of(np.asarray(other.vertices, np.int64))
-        inside = at >= 0
-        reach = CLEAR_FRACTION * float(region.distances[point])
-        factor[at[inside]] *= smoothstep(np.asarray(other.distances, float)[inside] / reach)
-    factor[0] = 1.0
-    return factor
 
 
 #: Exponent of the inverse-distance (Shepard) share between the FDPs of one group.
