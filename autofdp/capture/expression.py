@@ -37,7 +37,9 @@ GAZE = {
     25: (473, (362, 263), 1, -1.0),
     26: (468, (33, 133), 1, -1.0),
 }
-#: The chin: the jaw's motion is read at 2.1.
+#: The chin (2.1), whose displacement times each point's jaw share is taken out of the lips.
+#: FAP 3 itself is read higher on the chin (``capture_landmarks.csv``: 152 is on the outline,
+#: which the landmark model slides over the skin when the head tilts back).
 CHIN = (152,)
 #: The lids are read as the opening of each eye, (upper FAP, lower FAP) per side: a small error of
 #: the head's fit (a nod seen from one camera) moves both lids alike and cancels in the opening,

@@ -28,6 +28,10 @@ from autofdp.fapu import AU
 #: of the other FAPs took 0.03-0.06 off the lids' correlation in the round trips; the iris
 #: model's contour jitters less than the face mesh's lids.
 LID_MIN_CUTOFF = 4.0
+#: The jaw's, Hz: the corpus' jaw moves with speech (several openings a second), and at 1.5 Hz the
+#: filter's lag took 0.04-0.05 off its correlation in the round trips (ICT 0.92 at 4 Hz, 0.88 at
+#: 1.5); the chin's landmark jitters little against a jaw travel of hundreds of MNS/1024.
+JAW_MIN_CUTOFF = 4.0
 #: Neutral frames by default: the first 10 with a face (0.4 s at 25 frames/s).
 NEUTRAL_FRAMES = 10
 
@@ -141,7 +145,8 @@ def smooth_faps(values: np.ndarray, faps: list[int], valid: np.ndarray, fps: flo
                 ) -> np.ndarray:
     """One Euro filter of FAP columns ``values (f, len(faps))``, in reference units."""
     scale = np.array([1e5 if f in (23, 24, 25, 26, 48, 49, 50) else 1024.0 for f in faps])
-    cutoff = np.array([LID_MIN_CUTOFF if 19 <= f <= 22 else MIN_CUTOFF for f in faps])
+    cutoff = np.array([LID_MIN_CUTOFF if 19 <= f <= 22 else JAW_MIN_CUTOFF if f == 3
+                       else MIN_CUTOFF for f in faps])
     return one_euro(values / scale, valid, fps, min_cutoff=cutoff) * scale
 
 
