@@ -60,6 +60,7 @@ def _face(seed: int = 0) -> np.ndarray:
         p[list(ids)] = [x, -6, 2]
     p[[291, 61]] = [[25, -70, 0], [-25, -70, 0]]
     p[2], p[13], p[14], p[152] = [0, -45, 15], [0, -66, 8], [0, -74, 8], [0, -110, 0]
+    p[200] = [0, -95, 6]  # the chin's front, where FAP 3 is read
     return p
 
 
@@ -122,7 +123,7 @@ def test_left_blink_is_19_and_21_and_the_jaw_carries_the_lower_lip():
     base = _face()
     frames = np.repeat(base[None], 4, axis=0)
     frames[1, [386, 385, 387], 1] -= 12  # the face's LEFT upper lid shuts (one IRISD0)
-    frames[2, 152, 1] -= 10              # the chin drops ...
+    frames[2, [152, 200], 1] -= 10       # the chin drops (FAP 3 is read at 200) ...
     frames[2, 14, 1] -= 10               # ... and the lower lip with it
     take = faps_from_track(_track(frames, np.ones(4, bool)), 25.0, CaptureOptions(
         neutral_frame=0, smooth=False))
@@ -201,7 +202,7 @@ def test_expression_faps_unit_is_the_neutral_fapu():
 
 
 def test_rigid_landmarks_leave_out_what_expressions_move():
-    moved_by_faps = {152, 13, 14, 386, 374, 159, 145, 336, 107, 291, 61, 10, 151}
+    moved_by_faps = {152, 200, 13, 14, 386, 374, 159, 145, 336, 107, 291, 61, 10, 151}
     assert not moved_by_faps & set(RIGID_LANDMARKS.tolist())
 
 

@@ -2,8 +2,10 @@
 
 The ICT FaceKit head, labelled, plays ``fixtures/capture_clips.py``'s sides clip (one event at a
 time) at 640 x 480, its eyeballs with a drawn iris (``capture_clips.render_clip``); the capture
-must give each event on its own side and sign. The figures for
-motion no one here made (the corpus clip, three meshes) are ``benchmarks/bench_capture.py``'s.
+must give each event on its own side and sign, the head's angles, the jaw and not the jaw
+while the head turns, the smile and the brows. The lids are below the issue's r 0.8 (an xfail
+that says why). The figures for motion no one here made (the corpus clip, three meshes) are
+``benchmarks/bench_capture.py``'s.
 """
 
 from __future__ import annotations
@@ -86,7 +88,7 @@ def test_blinks_on_their_own_side(ict_sides):
     assert take.values[right, 20].max() > take.values[right, 19].max()
 
 
-@pytest.mark.xfail(strict=True, reason="lids r 0.50 / 0.55 < 0.8: the iris model follows the lid "
+@pytest.mark.xfail(strict=True, reason="lids r 0.44 / 0.53 < 0.8: the iris model follows the lid "
                    "to about 600 of the 1024 and the rig's fully shut ICT lid crumples into a "
                    "bright strip that reads half open again")
 def test_lids_correlate(ict_sides):
