@@ -279,3 +279,14 @@ def test_cli_capture_video_without_a_face(tmp_path, capsys):
     assert main(["capture", str(video), "-o", str(tmp_path / "a.fap"), "-q"]) == 2
     assert "no face found in any frame" in capsys.readouterr().err
     assert not (tmp_path / "a.fap").exists()
+
+
+def test_the_outline_chin_sliding_is_not_the_jaw():
+    # 152, the chin's bottom, is on the outline: when the head tilts back the model slides it
+    # over the skin while the chin's front (200) stays; the jaw is read at the front
+    base = _face()
+    frames = np.repeat(base[None], 2, axis=0)
+    frames[1, 152, 1] -= 10
+    take = faps_from_track(_track(frames, np.ones(2, bool)), 25.0, CaptureOptions(
+        neutral_frame=0, smooth=False))
+    assert take.stream.values[1, 3] == 0
