@@ -232,17 +232,27 @@ SUZANNE_HINTS = {"right_eye": [-0.38689, 0.23076, 0.80755], "left_eye": [0.38213
                  "left_mouth_corner": [0.11866, -0.81372, 0.7074]}
 
 
-def test_suzanne_auto_orient_is_doubted_and_hints_label_it(tmp_path, capsys):
-    """The issue's monkey: --auto-orient labels the side of its head and an ear (exit 4, not 0);
-    five hints (picked by eye on a render, checked on the overview) label it without doubt."""
+def test_suzanne_labels_from_its_shape_and_from_hints(tmp_path, capsys):
+    """The issue's monkey: the detector labels the side of its head and an ear (doubted); the
+    five points its shape gives (geometry_hints) label it without doubt, with --auto-orient as
+    plainly (checked on the overview); five hints (picked by eye on a render) label it too."""
     mesh = _suzanne(tmp_path)
     out = tmp_path / "s.rig.json"
     status = main(["label", str(mesh), "-o", str(out), "--auto-orient", "--no-regions", "-q"])
-    err = capsys.readouterr().err
-    assert status in (2, 4), err
-    if status == 4:
-        assert "written but doubtful" in err and out.exists()
-        assert json.loads(out.read_text())["labelling"]["doubts"]
+    assert status == 0, capsys.readouterr().err
+    rig = json.loads(out.read_text())
+    assert rig["labelling"]["doubts"] == []
+    assert any("the shape gives" in n for n in rig["labelling"]["notes"])
+    p = selfcheck.face_points(rig)
+    eyes = np.array(SUZANNE_HINTS["left_eye"]) - np.array(SUZANNE_HINTS["right_eye"])
+    # The shape's eyes within 0.1 hand-picked eye distances of the hand-picked ones (the
+    # socket's middle against a click on the eyeball).
+    for fdp, name in (("3.5", "left_eye"), ("3.6", "right_eye"), ("9.3", "nose_tip")):
+        gap = np.linalg.norm(np.asarray(rig["fdp"][fdp]["position"])
+                             - SUZANNE_HINTS[name]) / np.linalg.norm(eyes)
+        assert gap < 0.1, (fdp, gap)
+    assert abs(p["9.3"][0]) < 0.02  # the nose tip on the plane of symmetry
+    assert p["4.3"][1] > p["3.5"][1] > p["9.3"][1] > p["8.1"][1] > p["8.2"][1]
     hints = tmp_path / "h.json"
     hints.write_text(json.dumps(SUZANNE_HINTS))
     out2 = tmp_path / "h.rig.json"

@@ -29,7 +29,7 @@ from autofdp.errors import MeshError
 from autofdp.fapu import FaceFrame
 from autofdp.geometry.geodesic import weld_map
 from autofdp.geometry.normals import vertex_normals
-from autofdp.io.hints import HINT_NAMES
+from autofdp.io.hints import HINT_NAMES, HintError
 from autofdp.io.mesh import FaceMesh
 from autofdp.label.backproject import Consensus, backproject, combine_views
 from autofdp.label.eyes import LEFT_LID, RIGHT_LID, covered_eyes
@@ -43,6 +43,7 @@ from autofdp.label.frontal import (
     frontalise,
     landmark_frame,
 )
+from autofdp.label.geometry_hints import geometric_hint_candidates
 from autofdp.label.head_points import GEOMETRY_CONFIDENCE, head_points
 from autofdp.label.mouth import surfaces_behind_lips, tongue_points
 from autofdp.label.openings import boundary_loops
@@ -70,7 +71,7 @@ from autofdp.label.views import (
 )
 from autofdp.render.camera import Camera, framing_camera
 from autofdp.render.raycast import SurfaceCaster
-from autofdp.render.shading import STYLES, style_colors
+from autofdp.render.shading import STYLES, ambient_occlusion, style_colors
 from autofdp.resources import fdp_points
 
 logger = logging.getLogger(__name__)
@@ -180,9 +181,47 @@ def label_mesh(mesh: FaceMesh, options: LabelOptions | None = None) -> dict:
             best, best_rank = rig, rank
         if not doubts:
             break
+    if best is None or best_rank[0]:
+        # No look gave a labelling without doubt: let the shape find the five hints.
+        found = _label_from_geometry(mesh, detector, options, stage)
+        if found is not None:
+            return found
     if best is None:
         raise failure
     return best
+
+
+def _label_from_geometry(mesh: FaceMesh, detector: LandmarkDetector, options: LabelOptions,
+                         stage: _Stage) -> dict | None:
+    """The first labelling without doubt from hints the shape gives
+    (:mod:`autofdp.label.geometry_hints`), or None when there is none."""
+    from dataclasses import replace
+
+    surface = mesh.surface
+    openness = ambient_occlusion(mesh.vertices, surface.faces)
+    caster = SurfaceCaster(mesh.vertices, surface.faces)
+    candidates = geometric_hint_candidates(mesh.vertices, surface.faces,
+                                           vertex_normals(mesh.vertices, surface.faces),
+                                           openness, caster)
+    stage("geometry_hints", f"{len(candidates)} sets of five points found from the shape")
+    for k, hints in enumerate(candidates):
+        try:
+            rig = _label_with_hints(mesh, detector, replace(
+                options, hints=hints, hint_source="the shape (geometry_hints)"), stage,
+                from_shape=True)
+        except (MeshError, HintError) as error:
+            stage("geometry_hints", f"shape's points {k + 1}: {error}")
+            continue
+        doubts = rig["labelling"]["doubts"]
+        stage("geometry_hints", f"shape's points {k + 1}: {len(doubts)} doubts" + "".join(
+            f"; {d['message']}" for d in doubts))
+        if not doubts:
+            rig["labelling"]["notes"].append(
+                "the detector did not label the face: labelled from five points the shape "
+                "gives (the plane of symmetry, the eye sockets, the mouth, the nose tip); "
+                "check them in `autofdp review`")
+            return rig
+    return None
 
 
 def median_confidence(rig: dict) -> float:
@@ -314,10 +353,13 @@ HINT_AGREEMENT = 0.3
 
 
 def _label_with_hints(
-    mesh: FaceMesh, detector: LandmarkDetector, options: LabelOptions, stage: _Stage
+    mesh: FaceMesh, detector: LandmarkDetector, options: LabelOptions, stage: _Stage,
+    from_shape: bool = False,
 ) -> dict:
     """Label from the five hints: framed by them, the detector's where it agrees, else the
-    template's (:mod:`autofdp.label.template`)."""
+    template's (:mod:`autofdp.label.template`). ``from_shape``: the hints are the shape's
+    (:mod:`autofdp.label.geometry_hints`), whose nose tip is already the most protruding
+    point on the plane of symmetry: the template keeps it (a click is only near the tip)."""
     surface = mesh.surface
     if not surface:
         raise MeshError(surface.problem)
@@ -346,7 +388,8 @@ def _label_with_hints(
                 return _with_hints(scene, rig, snapped, detector_found=True)
             logger.info("hints: the detector's face is %.2f eye distances off the hints",
                         np.nanmax(gap))
-        rig = _label_from_template(scene, camera, template, hints, es, options, stage)
+        rig = _label_from_template(scene, camera, template, hints, es, options, stage,
+                                   keep_nose=from_shape)
         return _with_hints(scene, rig, snapped, detector_found=False)
     finally:
         scene.close()
@@ -368,9 +411,12 @@ def _with_hints(scene: LabelScene, rig: dict, snapped: dict[str, np.ndarray],
 
 def _label_from_template(
     scene: LabelScene, camera: Camera, template: np.ndarray, hints: np.ndarray, es: float,
-    options: LabelOptions, stage: _Stage,
+    options: LabelOptions, stage: _Stage, keep_nose: bool = False,
 ) -> dict:
-    """Label from the template laid on the mesh (the detector did not find the face)."""
+    """Label from the template laid on the mesh (the detector did not find the face).
+
+    The hinted eyes and mouth corners are kept where the hints are, and the nose tip too when
+    ``keep_nose``; else it is the most protruding point near its hint."""
     xy, _ = camera.project(template)
     landmarks = FaceLandmarks(xy=xy, z=np.zeros(len(xy)), face_score=0.0,
                               presence=TEMPLATE_CONFIDENCE, iris_valid=True, box=np.zeros(4))
@@ -382,7 +428,7 @@ def _label_from_template(
     estimates, missing = _map_fdps(scene, consensus, landmarks, template, es, {}, symmetry)
     # The hinted points are the user's own.
     for fdp, k in (("3.6", 0), ("3.5", 1), ("9.3", 2), ("8.4", 3), ("8.3", 4)):
-        if fdp != "9.3":  # the nose tip keeps the most protruding point near the hint
+        if fdp != "9.3" or keep_nose:  # else the most protruding point near the hint
             estimates[fdp].point = hints[k]
         estimates[fdp].method = "hint" + estimates[fdp].method.removeprefix("landmark")
         estimates[fdp].confidence = HINT_CONFIDENCE

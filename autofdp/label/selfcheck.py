@@ -153,8 +153,11 @@ MIRROR_MEDIAN_LIMIT = 0.12
 #: Ratios to ES0 that a face may have. The corpus: ENS0 0.75-0.85, MW0 0.77-1.08 (the bundled
 #: face smiles), MNS0 0.15-0.36 (0.15: the smile's parted lips; MakeHuman upright 0.16). Stylized
 #: heads get room on both sides (big cartoon eyes make the others small; a snout makes them
-#: large); the side-of-head labelling has MNS0 1.05 (its "mouth" far below its "nose").
-PROPORTIONS = {"ENS0": (0.25, 2.5), "MW0": (0.3, 2.5), "MNS0": (0.08, 0.9)}
+#: large); the side-of-head labelling has MNS0 1.05 (its "mouth" far below its "nose"). MW0
+#: from 0.2: Suzanne's round mouth hole is 0.24-0.27 ES0 wide between its ends (the five
+#: points the shape gives, :mod:`autofdp.label.geometry_hints`; 0.31 with hand-picked hints);
+#: both corners on one point (a collapsed mouth) stays far below.
+PROPORTIONS = {"ENS0": (0.25, 2.5), "MW0": (0.2, 2.5), "MNS0": (0.08, 0.9)}
 
 #: Median distance (ES0) from the mirror images of the face's vertices to the surface: the
 #: corpus 0.003-0.018 (the scan highest), the monkey labelled on the side of its head 0.41.

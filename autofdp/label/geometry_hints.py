@@ -1,0 +1,371 @@
+"""The five hints from the shape alone, for a head the landmark detector does not see.
+
+A stylized or animal head that the landmark model does not take for a face (Blender's Suzanne,
+the corpus's goat) still shows a face's layout in its geometry: it is mirror symmetric, its
+eyes are a symmetric pair of sockets (or eyeballs in rims) off the plane of symmetry, its mouth
+is a slit or groove crossing that plane below them, and its nose is the point that sticks out
+most along the way the face looks. :func:`geometric_hint_candidates` finds those and gives the
+five hints of :mod:`autofdp.io.hints` (eye centres, nose tip, mouth corners), best first; the
+labeller runs its hints path with them and keeps a labelling only when the self-check has no
+doubt of it.
+
+Everything here is a pure function over arrays (vertices, triangles, a per-vertex openness);
+the one surface query it needs (closest points) comes in as a callable.
+
+1. :func:`symmetry_plane`: candidate planes through the centroid square to the principal axes
+   and the file's axes, each refined by a mirrored-ICP (reflect the samples, match each to its
+   nearest sample, re-fit the plane to the pairs) and kept by the smallest median mirror gap.
+2. :func:`concave_clusters`: the vertices whose surroundings are most closed (an
+   ambient-occlusion term: sockets, slits, nostrils), in connected clusters.
+3. :func:`eye_pairs` and :func:`mouth_candidates`: clusters that mirror each other off the
+   plane, and clusters that cross it.
+4. :func:`hints_from_features`: the face frame from eyes and mouth, the nose tip the most
+   protruding midline point, and the hints named by the face's own left and right.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from autofdp.geometry.components import connected_parts
+
+#: ``closest(points (k, 3)) -> (k, 3)`` surface points (e.g. ``SurfaceCaster.closest``'s first).
+Closest = Callable[[np.ndarray], np.ndarray]
+
+
+@dataclass(frozen=True)
+class Plane:
+    """A plane ``normal @ p == offset``; ``gap`` is the median mirror gap (bbox diagonals)."""
+
+    normal: np.ndarray
+    offset: float
+    gap: float = np.inf
+
+    def signed(self, points: np.ndarray) -> np.ndarray:
+        """Signed distance of ``points (k, 3)`` to the plane, ``(k,)``."""
+        return np.asarray(points, float) @ self.normal - self.offset
+
+    def mirror(self, points: np.ndarray) -> np.ndarray:
+        """``points (k, 3)`` reflected about the plane."""
+        points = np.asarray(points, float)
+        return points - 2.0 * self.signed(points)[:, None] * self.normal
+
+
+def _even_subset(count: int, limit: int) -> np.ndarray:
+    """Indices of at most ``limit`` of ``count`` items, evenly spaced (deterministic)."""
+    if count <= limit:
+        return np.arange(count)
+    return np.linspace(0, count - 1, limit).astype(np.int64)
+
+
+def surface_samples(vertices: np.ndarray, faces: np.ndarray, limit: int = 6000) -> np.ndarray:
+    """Points ``(k, 3)`` spread over the surface: the used vertices and triangle centroids.
+
+    Centroids fill in where a low-poly mesh's vertices are sparse (Suzanne's 507), so the
+    nearest sample to a mirror image is near the surface.
+    """
+    vertices = np.asarray(vertices, float)
+    faces = np.asarray(faces, np.int64)
+    points = np.vstack([vertices[np.unique(faces)], vertices[faces].mean(axis=1)])
+    return points[_even_subset(len(points), limit)]
+
+
+def refine_plane(samples: np.ndarray, plane: Plane, tree: cKDTree, iterations: int = 25
+                 ) -> Plane:
+    """A plane refined by mirrored ICP on ``samples (k, 3)`` (``tree`` over them).
+
+    Each sample's mirror image is matched to its nearest sample; the pairs whose gap is within
+    twice the median are kept; the normal becomes the mean of the pairs' differences (each
+    along the normal on a symmetric shape, weighted by its length: pairs near the plane say
+    little about its direction) and the offset the median of their midpoints' heights.
+    """
+    diagonal = float(np.linalg.norm(np.ptp(samples, axis=0)))
+    normal, offset = plane.normal / np.linalg.norm(plane.normal), plane.offset
+    for _ in range(iterations):
+        current = Plane(normal, offset)
+        gap, index = tree.query(current.mirror(samples))
+        keep = gap <= 2.0 * np.median(gap) + 1e-12
+        p, q = samples[keep], samples[index[keep]]
+        diff = p - q
+        sign = np.sign(diff @ normal)
+        new_normal = (diff * sign[:, None]).sum(axis=0)
+        length = float(np.linalg.norm(new_normal))
+        if length <= 0:
+            break
+        new_normal /= length
+        new_offset = float(np.median(0.5 * (p + q) @ new_normal))
+        moved = np.linalg.norm(new_normal - normal) + abs(new_offset - offset) / diagonal
+        normal, offset = new_normal, new_offset
+        if moved < 1e-6:
+            break
+    gap, _ = tree.query(Plane(normal, offset).mirror(samples))
+    return Plane(normal, offset, float(np.median(gap)) / diagonal)
+
+
+def symmetry_plane(vertices: np.ndarray, faces: np.ndarray) -> Plane:
+    """The head's plane of mirror symmetry.
+
+    Candidates through the samples' centroid square to each principal axis and to each of the
+    file's axes (heads are often modelled square to one), each refined by :func:`refine_plane`;
+    the one with the smallest median mirror gap is returned.
+    """
+    samples = surface_samples(vertices, faces)
+    tree = cKDTree(samples)
+    centre = samples.mean(axis=0)
+    _, _, principal = np.linalg.svd(samples - centre, full_matrices=False)
+    best = None
+    for normal in np.vstack([principal, np.eye(3)]):
+        plane = refine_plane(samples, Plane(normal, float(normal @ centre)), tree)
+        if best is None or plane.gap < best.gap:
+            best = plane
+    return best
+
+
+# ----------------------------------------------------------------------------- features
+
+#: Share of the vertices, the least open, that make up the concave clusters: Suzanne's eye
+#: sockets, mouth slit and ears are in the lowest 15 % of its openness (both meshes, 507 and
+#: 7,958 vertices), its cheeks and brow are not.
+CONCAVE_SHARE = 0.15
+
+
+@dataclass(frozen=True)
+class Cluster:
+    """A connected patch of the least open vertices.
+
+    Attributes
+    ----------
+    vertices : (k,) int
+        Its vertex ids.
+    centroid : (3,) float
+    darkness : float
+        1 - the mean openness of its vertices (1 = fully closed).
+    """
+
+    vertices: np.ndarray
+    centroid: np.ndarray
+    darkness: float
+
+
+def concave_clusters(vertices: np.ndarray, faces: np.ndarray, openness: np.ndarray,
+                     share: float = CONCAVE_SHARE) -> list[Cluster]:
+    """The connected clusters of the ``share`` least open used vertices, biggest first.
+
+    ``openness (n,)`` in [0, 1] per vertex (1 = open: an ambient-occlusion term,
+    :func:`autofdp.render.shading.ambient_occlusion`).
+    """
+    vertices = np.asarray(vertices, float)
+    faces = np.asarray(faces, np.int64)
+    used = np.unique(faces)
+    limit = np.quantile(openness[used], share)
+    dark = np.zeros(len(vertices), bool)
+    dark[used] = openness[used] <= limit
+    labels = connected_parts(faces, len(vertices), dark)
+    ids = np.flatnonzero(dark)
+    order = np.argsort(labels[ids], kind="stable")
+    groups = np.split(ids[order], np.flatnonzero(np.diff(labels[ids][order])) + 1)
+    clusters = [Cluster(g, vertices[g].mean(axis=0), float(1.0 - openness[g].mean()))
+                for g in groups if len(g)]
+    return sorted(clusters, key=lambda c: -len(c.vertices))
+
+
+def eye_pairs(clusters: list[Cluster], plane: Plane, diagonal: float) -> list[tuple[int, int]]:
+    """Pairs ``(i, j)`` of clusters that mirror each other off the plane, darkest first.
+
+    Both centroids at least 3 % of the bounding-box diagonal off the plane, on opposite sides,
+    and the one's mirror image within a quarter of their distance of the other's centroid.
+    """
+    if len(clusters) < 2:
+        return []
+    c = np.stack([k.centroid for k in clusters])
+    side = plane.signed(c)
+    gap = np.linalg.norm(plane.mirror(c)[:, None] - c[None], axis=-1)
+    apart = np.linalg.norm(c[:, None] - c[None], axis=-1)
+    ok = ((side[:, None] * side[None] < 0) & (np.abs(side)[:, None] > 0.03 * diagonal)
+          & (np.abs(side)[None] > 0.03 * diagonal) & (gap < 0.25 * apart))
+    i, j = np.nonzero(np.triu(ok))
+    darkness = np.array([k.darkness for k in clusters])
+    order = np.argsort(-(darkness[i] + darkness[j]), kind="stable")
+    return [(int(i[k]), int(j[k])) for k in order]
+
+
+def socket_centre(vertices: np.ndarray, clusters: list[Cluster], index: int, radius: float
+                  ) -> np.ndarray:
+    """The centre of the socket cluster ``index`` belongs to: the middle of the bounding box of
+    every cluster within ``radius`` of its centroid (a socket's rim often splits into rings,
+    with more vertices on one side than the other: the box's middle is the ring's)."""
+    centre = clusters[index].centroid
+    near = vertices[np.concatenate([k.vertices for k in clusters
+                                    if np.linalg.norm(k.centroid - centre) < radius])]
+    return 0.5 * (near.min(axis=0) + near.max(axis=0))
+
+
+def mouth_corners(vertices: np.ndarray, cluster: Cluster, plane: Plane) -> np.ndarray:
+    """The two ends ``(2, 3)`` of a mouth cluster crossing the plane, mirrored onto each other.
+
+    On each side, the mean of the cluster's vertices farthest from the plane (within 85 % of
+    the farthest: the slit's end, not its upper or lower rim alone); the two are then averaged
+    with each other's mirror images (the corners of a symmetric head's mouth), the first on the
+    plane's negative side.
+    """
+    p = vertices[cluster.vertices]
+    side = plane.signed(p)
+    negative = p[side <= 0.85 * side.min()].mean(axis=0)
+    positive = p[side >= 0.85 * side.max()].mean(axis=0)
+    negative = 0.5 * (negative + plane.mirror(positive[None])[0])
+    return np.stack([negative, plane.mirror(negative[None])[0]])
+
+
+# ----------------------------------------------------------------------------- the hints
+
+#: The hints' names (:data:`autofdp.io.hints.HINT_NAMES`), in their order.
+HINT_ORDER = ("right_eye", "left_eye", "nose_tip", "right_mouth_corner", "left_mouth_corner")
+
+
+#: The mouth's cluster must face the way the face looks: its mean normal's part along the
+#: forward direction at least this. Suzanne's mouth hole 0.45 (both meshes); the goat's
+#: crease under its jaw, taken for a mouth with its eyes, -0.4 (its points then were all off
+#: their features, and the self-check, seeing a symmetric face in order, had no doubt).
+MOUTH_FACING = 0.2
+
+
+@dataclass(frozen=True)
+class FaceLayout:
+    """Where a face looks and which way is up, from its eyes and mouth.
+
+    ``up`` runs from the mouth corners' midpoint to the eyes' (in the plane of symmetry),
+    ``forward`` is square to it in the plane, the way the eye sockets open; ``left`` =
+    ``up x forward`` (the face's own left). All unit ``(3,)``.
+    """
+
+    up: np.ndarray
+    forward: np.ndarray
+    left: np.ndarray
+
+
+def face_layout(plane: Plane, eyes: np.ndarray, mouth: np.ndarray, eye_normal: np.ndarray
+                ) -> FaceLayout | None:
+    """The layout of eyes ``(2, 3)`` and mouth corners ``(2, 3)`` on a plane's head.
+
+    ``eye_normal (3,)``: the mean outward normal of the eye sockets; the face looks the way of
+    its part in the plane. None when that part is too small to tell (a socket open only
+    sideways: nothing says which way the face looks).
+    """
+    n = plane.normal
+    up = eyes.mean(axis=0) - mouth.mean(axis=0)
+    up -= (up @ n) * n
+    length = float(np.linalg.norm(up))
+    if length <= 0:
+        return None
+    up /= length
+    forward = np.cross(n, up)
+    facing = float(eye_normal @ forward)
+    if abs(facing) < 0.2 * max(float(np.linalg.norm(eye_normal)), 1e-300):
+        return None
+    forward *= np.sign(facing)
+    return FaceLayout(up, forward, np.cross(up, forward))
+
+
+def nose_tip(vertices: np.ndarray, plane: Plane, layout: FaceLayout, eyes: np.ndarray,
+             mouth: np.ndarray) -> np.ndarray | None:
+    """The vertex ``(3,)`` that sticks out most along the face's forward direction, on the
+    midline (within 0.1 eye distances of the plane) and between the mouth's height (less a
+    fifth of the mouth-to-eyes height: a snout's tip may hang over its lips) and the eyes'.
+    None when no vertex is there."""
+    es = float(np.linalg.norm(eyes[1] - eyes[0]))
+    low, high = mouth.mean(axis=0) @ layout.up, eyes.mean(axis=0) @ layout.up
+    height = vertices @ layout.up
+    near = ((np.abs(plane.signed(vertices)) < 0.1 * es) & (height >= low - 0.2 * (high - low))
+            & (height <= high))
+    if not near.any():
+        return None
+    candidates = vertices[near]
+    return candidates[np.argmax(candidates @ layout.forward)]
+
+
+def _in_front(caster, points: np.ndarray, forward: np.ndarray, es: float) -> np.ndarray:
+    """``points (k, 3)`` moved onto the surface seen from in front (a ray along -forward from
+    two eye distances out), or to the closest surface point when that ray meets the surface
+    farther than half an eye distance away."""
+    origins = points + forward * (2.0 * es)
+    hits = caster.cast(origins, np.ascontiguousarray(np.broadcast_to(-forward, points.shape)))
+    closest = caster.closest(points)[0]
+    point = np.where(hits.hit[:, None], hits.point, closest)
+    near = hits.hit & (np.linalg.norm(point - points, axis=1) < 0.5 * es)
+    return np.where(near[:, None], point, closest)
+
+
+def geometric_hint_candidates(vertices: np.ndarray, faces: np.ndarray, normals: np.ndarray,
+                              openness: np.ndarray, caster, limit: int = 3
+                              ) -> list[dict[str, np.ndarray]]:
+    """Five-hint sets ``{name: (3,)}`` found from the shape, most likely first (at most
+    ``limit``; empty when the shape shows no face layout).
+
+    Parameters
+    ----------
+    vertices : (n, 3) float
+    faces : (m, 3) int
+        The surface's triangles.
+    normals : (n, 3) float
+        Outward unit vertex normals.
+    openness : (n,) float
+        Per-vertex openness in [0, 1] (:func:`autofdp.render.shading.ambient_occlusion`).
+    caster : SurfaceCaster
+        On ``vertices, faces`` (rays and closest points).
+    """
+    vertices = np.asarray(vertices, float)
+    used = np.unique(faces)
+    diagonal = float(np.linalg.norm(np.ptp(vertices[used], axis=0)))
+    plane = symmetry_plane(vertices, faces)
+    clusters = concave_clusters(vertices, faces, openness)
+    found: list[dict[str, np.ndarray]] = []
+    for i, j in eye_pairs(clusters, plane, diagonal)[:limit]:
+        apart = float(np.linalg.norm(clusters[i].centroid - clusters[j].centroid))
+        eyes = np.stack([socket_centre(vertices, clusters, k, 0.3 * apart) for k in (i, j)])
+        es = float(np.linalg.norm(eyes[1] - eyes[0]))
+        middle = eyes.mean(axis=0)
+        eye_normal = normals[np.concatenate([clusters[i].vertices, clusters[j].vertices])
+                             ].mean(axis=0)
+        for k, mouth_cluster in enumerate(clusters):
+            if k in (i, j):
+                continue
+            side = plane.signed(vertices[mouth_cluster.vertices])
+            if not (side.min() < 0 < side.max()):
+                continue  # a mouth crosses the plane of symmetry
+            if np.linalg.norm(mouth_cluster.centroid - middle) < 0.6 * es:
+                continue  # the brow or the nose between or just below the eyes
+            mouth = mouth_corners(vertices, mouth_cluster, plane)
+            layout = face_layout(plane, eyes, mouth, eye_normal)
+            if layout is None:
+                continue
+            facing = normals[mouth_cluster.vertices].mean(axis=0) @ layout.forward
+            if facing < MOUTH_FACING:
+                continue  # a crease under the jaw or behind it, not a mouth on the face
+            tip = nose_tip(vertices, plane, layout, eyes, mouth)
+            if tip is None or (tip - middle) @ layout.forward <= 0:
+                continue  # the nose sticks out in front of the eyes
+            lips = mouth.mean(axis=0)
+            if np.linalg.norm(tip - lips) >= np.linalg.norm(middle - lips):
+                continue  # the mouth is nearer the nose than the eyes (below it, or under a
+                # snout's tip); a crease far behind the snout is not the mouth
+            # On the plane (a flat nose's most protruding vertex may be beside it), then on
+            # the surface seen from in front, like the eyes.
+            on = _in_front(caster, np.vstack([eyes, plane.mirror(tip[None])[0] * 0.5
+                                              + tip * 0.5]), layout.forward, es)
+            tip = on[2]
+            right, left = (on[0], on[1]) if on[0] @ layout.left < on[1] @ layout.left \
+                else (on[1], on[0])
+            m_right, m_left = (mouth[0], mouth[1]) if mouth[0] @ layout.left < \
+                mouth[1] @ layout.left else (mouth[1], mouth[0])
+            points = np.stack([right, left, tip, m_right, m_left])
+            if not any(np.linalg.norm(np.stack(list(f.values())) - points, axis=1).max()
+                       < 0.1 * es for f in found):  # another eye pair in the same sockets
+                found.append(dict(zip(HINT_ORDER, points, strict=True)))
+            break  # the biggest crossing cluster below the eyes is this pair's mouth
+        if len(found) >= limit:
+            break
+    return found
