@@ -153,7 +153,8 @@ class Cluster:
 
 def concave_clusters(vertices: np.ndarray, faces: np.ndarray, openness: np.ndarray,
                      share: float = CONCAVE_SHARE) -> list[Cluster]:
-    """The connected clusters of the ``share`` least open used vertices, biggest first.
+    """The connected clusters of the ``share`` least open used vertices (and not fully
+    open), biggest first.
 
     ``openness (n,)`` in [0, 1] per vertex (1 = open: an ambient-occlusion term,
     :func:`autofdp.render.shading.ambient_occlusion`).
@@ -163,7 +164,8 @@ def concave_clusters(vertices: np.ndarray, faces: np.ndarray, openness: np.ndarr
     used = np.unique(faces)
     limit = np.quantile(openness[used], share)
     dark = np.zeros(len(vertices), bool)
-    dark[used] = openness[used] <= limit
+    # Open vertices are never concave (on a convex head most are fully open: the quantile is 1).
+    dark[used] = (openness[used] <= limit) & (openness[used] < 1.0)
     labels = connected_parts(faces, len(vertices), dark)
     ids = np.flatnonzero(dark)
     order = np.argsort(labels[ids], kind="stable")
@@ -233,6 +235,10 @@ HINT_ORDER = ("right_eye", "left_eye", "nose_tip", "right_mouth_corner", "left_m
 MOUTH_FACING = 0.2
 
 
+#: Mouths tried per eye pair (the labeller's self-check decides between them).
+MOUTHS_PER_PAIR = 2
+
+
 @dataclass(frozen=True)
 class FaceLayout:
     """Where a face looks and which way is up, from its eyes and mouth.
@@ -300,7 +306,7 @@ def _in_front(caster, points: np.ndarray, forward: np.ndarray, es: float) -> np.
 
 
 def geometric_hint_candidates(vertices: np.ndarray, faces: np.ndarray, normals: np.ndarray,
-                              openness: np.ndarray, caster, limit: int = 3
+                              openness: np.ndarray, caster, limit: int = 4
                               ) -> list[dict[str, np.ndarray]]:
     """Five-hint sets ``{name: (3,)}`` found from the shape, most likely first (at most
     ``limit``; empty when the shape shows no face layout).
@@ -326,12 +332,20 @@ def geometric_hint_candidates(vertices: np.ndarray, faces: np.ndarray, normals: 
     for i, j in eye_pairs(clusters, plane, diagonal)[:limit]:
         apart = float(np.linalg.norm(clusters[i].centroid - clusters[j].centroid))
         eyes = np.stack([socket_centre(vertices, clusters, k, 0.3 * apart) for k in (i, j)])
+        eyes[0] = 0.5 * (eyes[0] + plane.mirror(eyes[1:])[0])  # a symmetric head's eyes
+        eyes[1] = plane.mirror(eyes[:1])[0]
         es = float(np.linalg.norm(eyes[1] - eyes[0]))
         middle = eyes.mean(axis=0)
         eye_normal = normals[np.concatenate([clusters[i].vertices, clusters[j].vertices])
                              ].mean(axis=0)
-        for k, mouth_cluster in enumerate(clusters):
-            if k in (i, j):
+        # The mouth farthest from the eyes first (the creases under a nose are nearer); the
+        # gates below turn away what is not a mouth on the face.
+        away = np.argsort([-np.linalg.norm(c.centroid - middle) for c in clusters],
+                          kind="stable")
+        mouths = 0
+        for k in away:
+            mouth_cluster = clusters[k]
+            if k in (i, j) or mouths >= MOUTHS_PER_PAIR:
                 continue
             side = plane.signed(vertices[mouth_cluster.vertices])
             if not (side.min() < 0 < side.max()):
@@ -365,7 +379,7 @@ def geometric_hint_candidates(vertices: np.ndarray, faces: np.ndarray, normals: 
             if not any(np.linalg.norm(np.stack(list(f.values())) - points, axis=1).max()
                        < 0.1 * es for f in found):  # another eye pair in the same sockets
                 found.append(dict(zip(HINT_ORDER, points, strict=True)))
-            break  # the biggest crossing cluster below the eyes is this pair's mouth
+            mouths += 1
         if len(found) >= limit:
             break
     return found
