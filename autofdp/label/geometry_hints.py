@@ -229,9 +229,11 @@ HINT_ORDER = ("right_eye", "left_eye", "nose_tip", "right_mouth_corner", "left_m
 
 
 #: The mouth's cluster must face the way the face looks: its mean normal's part along the
-#: forward direction at least this. Suzanne's mouth hole 0.45 (both meshes); the goat's
-#: crease under its jaw, taken for a mouth with its eyes, -0.4 (its points then were all off
-#: their features, and the self-check, seeing a symmetric face in order, had no doubt).
+#: forward direction at least this. Suzanne's mouth hole 0.57-0.71 (the two meshes); the
+#: goat's creases under its jaw -0.5 to -0.1. Its deeper crease at the neck faces 0.39 and is
+#: turned away by the nose rule (:func:`geometric_hint_candidates`): taken for the mouth, it
+#: gave a labelling with every point off its feature that the self-check, seeing a symmetric
+#: face in order, did not doubt (exit 0): such gates must be here.
 MOUTH_FACING = 0.2
 
 
