@@ -72,7 +72,8 @@ def test_joy_frame_moves_every_fdp_its_own_way(name):
         # the skin around it moves too (regions overlap, as the artists' smiles do: the corners'
         # lift carries the upper lip's sides up), so it may go further, by at most 0.05 ES0
         # (3 mm over an ES0 of 63 mm). A field that follows the surface adds depth.
-        own = [int(k) for k in rig["facedeftables"] if fap_table()[int(k)]["fdp"] == fdp]
+        own = [int(k) for k in rig["facedeftables"] if fap_table()[int(k)]["fdp"] == fdp
+               and fap_table()[int(k)]["kind"] == "translation"]  # not dilate_pupil
         axes = [_table_axis(rig, f) for f in own]
         if any(f in fields for f in own):
             axes = [a for a in axes if abs(a @ depth) < 0.5]

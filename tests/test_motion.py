@@ -192,3 +192,31 @@ def test_ict_eyeball_shells_lashes_and_lower_teeth_are_carried():
     carried = np.asarray(rig["rotations"]["3"]["vertices"])
     teeth = np.unique(labels[carried][labels[carried] != skin])
     assert len(teeth) >= 4 and all(np.median(jaw[labels == t]) > 0 for t in teeth)
+
+
+def test_ict_thrust_moves_the_eyeball_as_one_and_dilate_widens_the_pupil():
+    mesh, rig, deformer = rigged("ict")
+    es0, irisd0 = rig["fapu"]["ES0"], rig["fapu"]["IRISD0"]
+    ball = np.asarray(rig["rotations"]["23"]["vertices"])
+    # Thrust: every vertex of the eyeball (both shells) moves by the FAP's amount along z.
+    moved = _move(deformer, 27, 64)
+    step = 64 * es0 / 1024 * _table_axis(rig, 27)
+    np.testing.assert_allclose(moved[ball], np.tile(step, (len(ball), 1)), atol=1e-4 * es0)
+    # Dilate: the pupil widens about its axis, the iris's rim stays, nothing else moves.
+    center = np.asarray(rig["rotations"]["23"]["center"])
+    pupil = mesh.vertices[rig["fdp"]["3.5"]["vertex"]] - center
+    look = pupil / np.linalg.norm(pupil)
+    rel = mesh.vertices[ball] - center
+    radial = rel - (rel @ look)[:, None] * look
+    rho = np.linalg.norm(radial, axis=1)
+    front = rel @ look > 0
+    widened = _move(deformer, 29, 256)
+    outward = np.einsum("ij,ij->i", widened[ball], radial) / np.maximum(rho, 1e-12)
+    rim = front & (np.abs(rho - irisd0 / 6) < 0.02 * irisd0)  # the pupil's rim
+    assert rim.any()
+    # Its radius grows by half the value (IRISD), as the diameter by the value; 10 % because the
+    # band of vertices taken as the rim straddles the turn from scaling to fading.
+    assert np.median(outward[rim]) == pytest.approx(0.5 * 256 * irisd0 / 1024, rel=0.1)
+    assert (np.abs(outward[front & (rho > 0.55 * irisd0)]) < 1e-6 * es0).all()
+    assert not np.isin(np.flatnonzero(np.linalg.norm(widened, axis=1) > 0), ball,
+                       invert=True).any()

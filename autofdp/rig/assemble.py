@@ -152,6 +152,60 @@ def jaw_carries(tables: dict, rots: Mapping, frame) -> None:
         table.motion = weights[:, None] * axis[None, :]
 
 
+#: Eyeball-moving FAPs: thrust (27, 28) and pupil (29, 30) -> the gaze rotation whose eyeball
+#: they move.
+EYEBALL_FAPS = {27: "23", 28: "24", 29: "23", 30: "24"}
+#: A pupil's radius at rest and the iris's, in IRISD0 (an adult's 4 mm and 12 mm over the
+#: ~12 mm the lids open).
+PUPIL_RADIUS = 1.0 / 6.0
+IRIS_RADIUS = 0.5
+
+
+def eyeball_tables(tables: dict, rots: Mapping, rig: Mapping, vertices: np.ndarray) -> None:
+    """Thrust (27, 28) moves the whole eyeball; dilate (29, 30) scales its pupil (in place).
+
+    Where the rig found the eyeball (its gaze rotation's vertices, both shells), thrust moves
+    all of it along Table C-1's z as one body instead of a fall-off region about the pupil,
+    and dilate_pupil, which Table C-1 gives no direction, widens the pupil about its centre:
+    the vertices within :data:`IRIS_RADIUS` of the pupil's axis move away from it, those within
+    :data:`PUPIL_RADIUS` in proportion to their distance (the pupil scales; its rim moves by
+    half the value, in IRISD, so its diameter grows by the value), fading linearly to the
+    iris's rim, which stays. Without an eyeball, thrust keeps its region's table and dilate has
+    none.
+    """
+    frame_axes = np.array([rig["frame"][k] for k in ("x", "y", "z")], float)
+    irisd0 = float(rig["fapu"]["IRISD0"])
+    for fap, gaze in EYEBALL_FAPS.items():
+        eye = rots.get(gaze)
+        pupil = "3.5" if fap % 2 else "3.6"
+        if eye is None or pupil not in rig["fdp"]:
+            continue
+        ids = np.asarray(eye["vertices"], np.int64)
+        if fap in (27, 28):
+            if fap not in tables:
+                continue
+            _, _, direction = facedeftable.translation_faps()[fap]
+            axis = np.asarray(direction, float) @ frame_axes
+            tables[fap].vertices = ids.copy()
+            tables[fap].motion = np.tile(axis / np.linalg.norm(axis), (len(ids), 1))
+            continue
+        center = np.asarray(eye["center"], float)
+        look = vertices[int(rig["fdp"][pupil]["vertex"])] - center
+        look = look / max(float(np.linalg.norm(look)), 1e-30)
+        rel = vertices[ids] - center
+        ahead = rel @ look
+        radial = rel - ahead[:, None] * look
+        rho = np.linalg.norm(radial, axis=1)
+        rho_p, rho_i = PUPIL_RADIUS * irisd0, IRIS_RADIUS * irisd0
+        share = np.where(rho < rho_p, rho / rho_p, (rho_i - rho) / (rho_i - rho_p))
+        keep = (ahead > 0) & (rho > 0) & (rho < rho_i)
+        if not keep.any():
+            continue
+        motion = 0.5 * share[keep, None] * radial[keep] / rho[keep, None]
+        tables[fap] = facedeftable.FaceDefTable(fap=fap, unit="IRISD", fdp=pupil,
+                                                vertices=ids[keep].copy(), motion=motion)
+
+
 def stored_region(fdp: str, entry: Mapping) -> Region:
     """A :class:`Region` back from the rig's ``"regions"`` entry (rounded as stored)."""
     return Region(fdp=fdp, vertex=int(entry["vertex"]), radius=float(entry["radius"]),
@@ -260,6 +314,7 @@ def make_tables(builder: RegionBuilder, rig: Mapping, regions: Mapping, rots: Ma
     exclude = {int(k) for k in rots if k != "notes"}
     tables = facedeftable.build_tables(regions, rig, exclude=exclude, normals=builder.normals)
     jaw_carries(tables, rots, builder.frame)
+    eyeball_tables(tables, rots, rig, builder.vertices)
     carry(tables, None)
     return tables
 

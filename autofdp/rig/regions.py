@@ -61,6 +61,7 @@ from autofdp.errors import RigError
 from autofdp.fapu import FaceFrame
 from autofdp.geometry.geodesic import GeodesicSolver
 from autofdp.geometry.normals import vertex_normals
+from autofdp.geometry.seams import sewn_seams
 from autofdp.io.mesh import check_surface
 from autofdp.resources import fdp_points, read_table
 from autofdp.rig.cuts import BOUNDARY_PREFERENCE, extend_path, lower_side_edges, trace_path
@@ -272,12 +273,13 @@ class RegionBuilder:
         self.rig = rig
         # A triangle soup is welded and duplicate triangles dropped, as for labelling: every
         # copy of a welded vertex gets the same distance, weight and motion, so it moves as one.
+        # A textured mesh's UV islands are sewn back together (geometry/seams.py): a region
+        # must not stop at a texture seam.
         surface = check_surface(vertices, faces, name="the mesh")
-        if surface:
-            self.solver = GeodesicSolver(vertices, np.asarray(faces)[surface.kept],
-                                         weld=surface.rep if surface.welded else False)
-        else:
-            self.solver = GeodesicSolver(vertices, faces)
+        kept = np.asarray(faces)[surface.kept] if surface else np.asarray(faces)
+        rep = sewn_seams(vertices, kept, surface.rep if surface else None)
+        welded = bool((rep != np.arange(len(rep))).any())
+        self.solver = GeodesicSolver(vertices, kept, weld=rep if welded else False)
         self.vertices = self.solver.vertices
         self.frame = FaceFrame.from_dict(rig["frame"])
         self.fapu = {k: float(v) for k, v in rig["fapu"].items()}
