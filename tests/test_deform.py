@@ -251,12 +251,40 @@ def test_rigid_and_falloff_split_matches_per_vertex_rodrigues() -> None:
     moved = deformer.deform(values)
 
     flat = Deformer(vertices, {**rig, "rotations": {}}).deform(values).astype(np.float64)
-    for joint in deformer.joints:
-        pts = flat[:, joint.vertices]
+    # A one-rotation joint (the jaw) turns the neutral positions and adds its motion to the
+    # translations' (played in the product); joints of several rotations turn the result.
+    linear = [j for j in deformer.joints if len(j.rotations) == 1]
+    for joint in linear + [j for j in deformer.joints if len(j.rotations) > 1]:
+        rest = np.broadcast_to(vertices[joint.vertices], (len(values), joint.vertices.size, 3))
+        pts = rest if joint in linear else flat[:, joint.vertices]
         for rot in joint.rotations:
             angles = values[:, rot.fap, None] * rot.radians_per_unit * joint.weights
             pts = _rodrigues64(pts, rot.center, rot.axis, angles)
-        flat[:, joint.vertices] = pts
+        flat[:, joint.vertices] = flat[:, joint.vertices] + pts - rest if joint in linear \
+            else pts
     np.testing.assert_allclose(moved, flat, rtol=0, atol=ATOL)
     # A frame with no value is the neutral exactly, whatever the rest of its block does.
     assert np.array_equal(moved[5], vertices.astype(np.float32))
+
+
+def test_a_jaw_turned_past_the_series_turns_its_band_exactly() -> None:
+    """A one-rotation joint plays in the product by a power series of its angle; beyond
+    SERIES_LIMIT (an absurd value) the band turns per vertex: both equal Rodrigues."""
+    from autofdp.animate.deform import SERIES_LIMIT
+
+    rng = np.random.default_rng(3)
+    vertices = rng.normal(0.0, 5.0, (800, 3))
+    rig = synthetic_rig(vertices)
+    rig["rotations"] = {"3": {
+        "center": [0.0, -1.0, 2.0], "axis": [1.0, 0.0, 0.0], "radians_per_unit": 1e-3,
+        "vertices": list(range(800)), "weights": rng.uniform(0.0, 1.0, 800).tolist()}}
+    deformer = Deformer(vertices, rig)
+    flat = Deformer(vertices, {**rig, "rotations": {}})
+    weights = np.asarray(rig["rotations"]["3"]["weights"])
+    for angle in (0.5 * SERIES_LIMIT, 2.5 * SERIES_LIMIT):
+        values = np.zeros((1, 69))
+        values[0, 3] = angle / 1e-3
+        turned = _rodrigues64(vertices[None].astype(np.float64), np.array([0.0, -1.0, 2.0]),
+                              np.array([1.0, 0.0, 0.0]), angle * weights[None])
+        expected = flat.deform(values)[0] + turned[0] - vertices
+        np.testing.assert_allclose(deformer.deform(values)[0], expected, rtol=0, atol=ATOL)

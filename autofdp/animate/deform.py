@@ -22,16 +22,20 @@ much as the product (measured: 133 us/frame CSR + transpose against 69 us/frame 
 27k-vertex head with 165k non-zeros). The CSR matrix stays the reference representation
 (:attr:`Deformer.matrix`); the tiles are built from it.
 
-Rotations. A joint (the head's 50/48/49, an eyeball's pair, the jaw) splits once, in
+Rotations. A joint of one rotation (the jaw, a lid) is played inside the product: its turn is
+two fixed vectors per vertex times ``sin a`` and ``1 - cos a`` where it turns rigidly and, in its
+fall-off band, a power series in the angle (:func:`linear_rotations`), so it costs a few more
+columns of the tiles, not a pass over its vertices. A joint of several rotations (the head's
+50/48/49, an eyeball's pair) splits once, in
 :class:`Deformer`, into its rigid part (weight 1) and the rest. The rigid vertices lie in a few
 spans of consecutive ids (the ICT head: 2 spans holding its 24,925 rigid vertices), each turned by
 the frame's one composed matrix in one batched matmul; the fall-off band and the stray rigid
 vertices are turned per vertex by vectorised Rodrigues on coordinate planes, the joint's
 rotations one after the other. Vertices of a span that the joint does not move are saved before
 and written back after. Per-vertex Rodrigues on every vertex cost 5.5 ms per frame for the ICT
-head; the split costs about 0.09 ms (measured on the ICT rig with Xface's anger.fap: 230 us per
-frame, 4,300 frames/s, with the jaw, both eyes and the head turning in every frame, against
-63 us, 16,000 frames/s, for the translations alone).
+head; with the split and the jaw and lids in the product, Xface's anger.fap (the jaw, lids, both
+eyes and the head turning in every frame) plays at about four times the translations' cost per
+frame (figures: README, Benchmarks).
 
 Threads. OpenBLAS runs the tile products on every core by default; set
 ``OPENBLAS_NUM_THREADS=1`` (before numpy is imported; this module does not set it) when other
@@ -303,7 +307,8 @@ def build_tiles(
 
     Parameters
     ----------
-    matrix : csr_matrix, (3n, 69) float32
+    matrix : csr_matrix, (3n, c) float32
+        The translation matrix (c = 69), or it with more columns (the blended rotations').
     neutral : (3n,) float32
         Neutral positions, flattened.
     rows : int
@@ -312,8 +317,8 @@ def build_tiles(
     Returns
     -------
     list of _Tile
-        Covering rows ``0:3n`` in order; a tile no FAP touches has ``columns == [69]`` and
-        a table that is just its neutral row.
+        Covering rows ``0:3n`` in order; a tile no FAP touches has ``columns == [c]`` (the
+        column of ones) and a table that is just its neutral row.
     """
     tiles = []
     for r0 in range(0, matrix.shape[0], rows):
@@ -323,7 +328,7 @@ def build_tiles(
         table = np.empty((faps.size + 1, r1 - r0), dtype=np.float32)
         table[: faps.size] = sub[:, faps].toarray().T
         table[faps.size] = neutral[r0:r1]
-        tiles.append(_Tile(r0, r1, np.append(faps, N_COLUMNS), table))
+        tiles.append(_Tile(r0, r1, np.append(faps, matrix.shape[1]), table))
     return tiles
 
 
@@ -397,6 +402,77 @@ def _make_joint(rotations: tuple[Rotation, ...]) -> Joint:
         rotations, first.vertices, first.weights, first.center, tuple(spans), ids[loose],
         np.where(rigid, np.float32(1.0), w)[loose].astype(np.float32), kept,
     )
+
+
+#: Terms of the power series of ``sin`` and ``1 - cos`` in :func:`linear_rotations`.
+SERIES_TERMS = 8
+#: The largest turn (radians) the series plays; a frame that turns a band further (an absurd
+#: value: the jaw at 1024 turns 0.3 rad, a lid 0.5) turns that band per vertex, exactly.
+SERIES_LIMIT = 1.0
+#: Columns per rotation played in the product: ``sin a``, ``1 - cos a``, then ``a^1 .. a^8``.
+LINEAR_COLUMNS = 2 + SERIES_TERMS
+
+
+def linear_rotations(joints: list[Joint], neutral: np.ndarray
+                     ) -> tuple[list[Joint], list[Joint], scipy.sparse.csr_matrix | None]:
+    """The one-rotation joints (the jaw, a lid) as columns of the sparse product.
+
+    Turning vertex ``i`` by ``w_i a`` about ``k`` through ``c`` moves it by ``sin(w a) (k x v) +
+    (1 - cos(w a)) (k (k.v) - v)`` with ``v = p - c``. Where ``w = 1`` that is two fixed
+    vectors times two numbers per frame, ``sin a`` and ``1 - cos a``; in the fall-off band, in
+    powers of the angle, ``sin(w a) = w a - w^3 a^3 / 6 + w^5 a^5 / 120 - ...`` and ``1 - cos(w a)
+    = w^2 a^2 / 2 - w^4 a^4 / 24 + w^6 a^6 / 720 - ...``, each term a fixed vector times ``a^p``.
+    So such a joint is :data:`LINEAR_COLUMNS` more columns of the product instead of a gather,
+    Rodrigues and scatter of its band after it (the ICT jaw's band has 10,000 vertices: see
+    README, Benchmarks); eight terms are exact to ``(w a)^9 / 9!`` of the lever, 3e-6 at a turn
+    of 1 radian. The joint turns the neutral positions and its motion adds to the
+    translations' (a lip raised on an open jaw goes up the face, not up the turned jaw: a
+    second-order difference, ``(R - I) t``), the same for the rigid part and the band, so the
+    two meet without a seam. A frame turning further than :data:`SERIES_LIMIT` plays the band
+    per vertex instead (:meth:`Deformer._turn_bands`). Joints of several rotations (an
+    eyeball's, the head's) compose and stay turned after the product.
+
+    Returns
+    -------
+    turned : list of Joint
+        The joints still turned after the product.
+    linear : list of Joint
+        The joints played in the product, :data:`LINEAR_COLUMNS` columns each, in order.
+    columns : csr_matrix (3n, LINEAR_COLUMNS b) float32 or None
+        Per linear rotation, the vectors of ``sin a``, ``1 - cos a``, ``a^1 .. a^8``; None when
+        there is none.
+    """
+    turned, linear, blocks = [], [], []
+    n = neutral.shape[0]
+    powers = np.arange(1, SERIES_TERMS + 1)
+    # sin: + a, - a^3/3!, + a^5/5!, - a^7/7!; 1 - cos: + a^2/2!, - a^4/4!, + a^6/6!, - a^8/8!
+    signs = np.where(powers % 2 == 1, (-1.0) ** ((powers - 1) // 2), (-1.0) ** (powers // 2 + 1))
+    factorials = np.cumprod(powers).astype(np.float64)
+    for joint in joints:
+        if len(joint.rotations) != 1:
+            turned.append(joint)
+            continue
+        rot = joint.rotations[0]
+        moving = joint.weights != 0
+        ids = joint.vertices[moving]
+        w = joint.weights[moving].astype(np.float64)
+        rigid = np.abs(w - 1.0) <= RIGID_TOLERANCE
+        v = neutral[ids].astype(np.float64) - rot.center
+        cross = np.cross(rot.axis, v)
+        radial = np.outer(v @ rot.axis, rot.axis) - v
+        parts = [(ids[rigid], cross[rigid], 0), (ids[rigid], radial[rigid], 1)]
+        band = ~rigid
+        for p in powers:
+            scale = (signs[p - 1] / factorials[p - 1] * w[band] ** p)[:, None]
+            parts.append((ids[band], scale * (cross if p % 2 else radial)[band], 1 + p))
+        rows = np.concatenate([(3 * i[:, None] + np.arange(3)).reshape(-1) for i, _, _ in parts])
+        cols = np.concatenate([np.full(3 * len(i), c) for i, _, c in parts])
+        data = np.concatenate([vec.reshape(-1) for _, vec, _ in parts])
+        blocks.append(scipy.sparse.coo_matrix((data, (rows, cols)), shape=(3 * n, LINEAR_COLUMNS)))
+        linear.append(joint)
+    if not blocks:
+        return turned, [], None
+    return turned, linear, scipy.sparse.hstack(blocks).tocsr().astype(np.float32)
 
 
 def _rotation_rank(fap: int) -> float:
@@ -661,7 +737,10 @@ class Deformer:
         self.matrix = translation_matrix(rig, self.n, self.neutral)
         self.translational = [int(j) for j in np.flatnonzero(np.diff(self.matrix.tocsc().indptr))]
         self.joints = group_joints(read_rotations(rig, self.n))
-        self._tiles = build_tiles(self.matrix, self.neutral.reshape(-1))
+        self._turned, self._linear, columns = linear_rotations(self.joints, self.neutral)
+        product = self.matrix if columns is None else \
+            scipy.sparse.hstack([self.matrix, columns]).tocsr()
+        self._tiles = build_tiles(product, self.neutral.reshape(-1))
         logger.debug(
             "deformer: %d vertices, %d translational FAPs (%d non-zeros, %d tiles), joints %s",
             self.n, len(self.translational), self.matrix.nnz, len(self._tiles),
@@ -758,15 +837,42 @@ class Deformer:
             values[:, unidirectional] = np.maximum(values[:, unidirectional], 0)
         return values
 
+    def _turn_bands(self, out: np.ndarray, values: np.ndarray) -> None:
+        """Frames that turn a linear rotation past :data:`SERIES_LIMIT`: its band per vertex."""
+        for joint in self._linear:
+            rot = joint.rotations[0]
+            angle = values[:, rot.fap] * rot.radians_per_unit
+            far = np.flatnonzero(np.abs(angle) > SERIES_LIMIT)
+            band = (joint.weights != 0) & (np.abs(joint.weights - 1.0) > RIGID_TOLERANCE)
+            if far.size == 0 or not band.any():
+                continue
+            ids = joint.vertices[band]
+            rest = self.neutral[ids].astype(np.float64)
+            turned = rotate_per_vertex(
+                np.broadcast_to(rest, (far.size, *rest.shape)), rot.center, rot.axis,
+                angle[far, None] * joint.weights[band].astype(np.float64))
+            out[far[:, None], ids[None, :]] += (turned - rest).astype(np.float32)
+
     def _deform_block(self, values: np.ndarray, out: np.ndarray) -> None:
         """One block: the tiled sparse product, then the joints, into ``out (b, n, 3)``."""
         b = values.shape[0]
         flat = out.reshape(b, 3 * self.n)
-        extended = np.empty((b, N_COLUMNS + 1), dtype=np.float32)
+        width = N_COLUMNS + LINEAR_COLUMNS * len(self._linear)
+        extended = np.empty((b, width + 1), dtype=np.float32)
         extended[:, :N_COLUMNS] = values
-        extended[:, N_COLUMNS] = 1.0  # multiplies the neutral row of every tile
+        for j, joint in enumerate(self._linear):  # sin, 1 - cos and the powers of the angle
+            rot = joint.rotations[0]
+            angle = values[:, rot.fap] * rot.radians_per_unit
+            first = N_COLUMNS + LINEAR_COLUMNS * j
+            extended[:, first] = np.sin(angle)
+            extended[:, first + 1] = 1.0 - np.cos(angle)
+            series = np.where(np.abs(angle) <= SERIES_LIMIT, angle, 0.0)
+            extended[:, first + 2 : first + LINEAR_COLUMNS] = \
+                series[:, None] ** np.arange(1, SERIES_TERMS + 1)
+        extended[:, width] = 1.0  # multiplies the neutral row of every tile
         for tile in self._tiles:
             # One sgemm per tile, written in place into the frame-major output rows.
             np.matmul(extended[:, tile.columns], tile.table, out=flat[:, tile.r0 : tile.r1])
-        for joint in self.joints:
+        self._turn_bands(out, values)
+        for joint in self._turned:
             _apply_joint(out, joint, values)
