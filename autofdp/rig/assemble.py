@@ -42,7 +42,8 @@ def attached_parts(builder: RegionBuilder, rots: Mapping) -> tuple[np.ndarray, n
     The skin is the part holding most FDP vertices. A part rides on it when it comes within
     :data:`ATTACH_REACH` of it and is neither an eyeball (its own rotations) nor inside the
     mouth (teeth, gums and tongue: the skull's, or the jaw's when the jaw carries them). Each of
-    its vertices then moves as the nearest skin vertex does, in every table and rotation.
+    its vertices then moves as the nearest skin vertex does, in every table and rotation (a
+    vertex farther than the reach, as the skin where the part is rooted).
 
     Returns
     -------
@@ -78,7 +79,20 @@ def attached_parts(builder: RegionBuilder, rots: Mapping) -> tuple[np.ndarray, n
     blocked[np.unique(labels[taken])] = True
     blocked[_mouth_parts(builder, labels, skin)] = True
     keep = close[part_of] & ~blocked[part_of]
-    return candidates[keep].astype(np.int64), skin_ids[nearest[keep]].astype(np.int64)
+    # A part's vertex far from the skin (a lash's tip) follows the skin where the part is
+    # rooted, the skin vertex of the nearest of the part's own vertices that touch the skin: the
+    # tip's own nearest skin vertex can be on the other lid, and the lash would be torn in two.
+    anchor = skin_ids[nearest]
+    rooted = dist <= reach
+    for part in np.unique(part_of[keep]):
+        members = np.flatnonzero(keep & (part_of == part))
+        roots = members[rooted[members]]
+        loose = members[~rooted[members]]
+        if len(roots) and len(loose):
+            _, j = cKDTree(builder.vertices[candidates[roots]]).query(
+                builder.vertices[candidates[loose]])
+            anchor[loose] = anchor[roots[j]]
+    return candidates[keep].astype(np.int64), anchor[keep].astype(np.int64)
 
 
 def _mouth_parts(builder: RegionBuilder, labels: np.ndarray, skin: int) -> np.ndarray:
