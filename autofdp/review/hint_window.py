@@ -16,13 +16,11 @@ import numpy as np
 
 from autofdp.errors import AutofdpError
 from autofdp.io.mesh import FaceMesh
-from autofdp.review.controller import CTRL, LEFT, MIDDLE, PRESS, RIGHT, terminal_say
+from autofdp.review.controller import terminal_say
 from autofdp.review.hint_picker import HintPicker
-from autofdp.review.view import BASE_COLOUR, SurfacePicker, pixel_ray, project_points
+from autofdp.review.mouse import MouseNavigation
+from autofdp.review.view import BASE_COLOUR, SurfacePicker, view_project, view_ray
 from autofdp.review.x11 import check_display
-
-#: A press and release closer than this (pixels) is a click, not a drag.
-CLICK_SLOP = 4.0
 
 #: Marker radius in eye-distance-free units: a share of the mesh's bounding-box diagonal.
 HINT_MARKER = 0.008
@@ -51,12 +49,12 @@ class HintWindow:
         surface.paint_uniform_color(BASE_COLOUR)
         self.vis.add_geometry(surface)
         self._markers = None
-        self._mouse = {"down": None, "press": (0.0, 0.0), "last": (0.0, 0.0), "mods": 0}
+        self._mouse = MouseNavigation(lambda x, y, _mods: self.click_pixel(x, y))
         for key, action in ((ord("U"), self.undo), (ord("S"), self.save),
                             (ord("Q"), self.quit)):
             self.vis.register_key_callback(key, lambda _vis, act=action: act())
-        self.vis.register_mouse_button_callback(self._on_mouse_button)
-        self.vis.register_mouse_move_callback(self._on_mouse_move)
+        self.vis.register_mouse_button_callback(self._mouse.on_button)
+        self.vis.register_mouse_move_callback(self._mouse.on_move)
         self.say(self.hints.prompt())
 
     def _redraw(self) -> None:
@@ -75,9 +73,7 @@ class HintWindow:
 
     def click_pixel(self, x: float, y: float) -> bool:
         """A click at a window position: the next hint where the ray meets the surface."""
-        params = self.vis.get_view_control().convert_to_pinhole_camera_parameters()
-        origin, direction = pixel_ray(np.asarray(params.intrinsic.intrinsic_matrix),
-                                      np.asarray(params.extrinsic), x, y)
+        origin, direction = view_ray(self.vis.get_view_control(), x, y)
         hit = self.picker.pick(origin, direction)
         if hit is None:
             return False
@@ -87,9 +83,7 @@ class HintWindow:
 
     def project(self, points: np.ndarray) -> np.ndarray:
         """``(k, 3)`` mesh points -> ``(k, 2)`` window positions under the current camera."""
-        params = self.vis.get_view_control().convert_to_pinhole_camera_parameters()
-        return project_points(np.asarray(params.intrinsic.intrinsic_matrix),
-                              np.asarray(params.extrinsic), points)
+        return view_project(self.vis.get_view_control(), points)
 
     def undo(self) -> bool:
         self.say(self.hints.undo())
@@ -110,31 +104,6 @@ class HintWindow:
     def quit(self) -> bool:
         self.vis.close()
         return True
-
-    def _on_mouse_button(self, _vis, button: int, action: int, mods: int) -> bool:
-        mouse = self._mouse
-        if action == PRESS:
-            mouse.update(down=button, press=mouse["last"], mods=mods)
-            return False
-        pressed, (px, py) = mouse["down"], mouse["press"]
-        mouse["down"] = None
-        x, y = mouse["last"]
-        if pressed == LEFT and np.hypot(x - px, y - py) < CLICK_SLOP:
-            self.click_pixel(x, y)
-        return False
-
-    def _on_mouse_move(self, _vis, x: float, y: float) -> bool:
-        mouse = self._mouse
-        lx, ly = mouse["last"]
-        mouse["last"] = (x, y)
-        if mouse["down"] is None:
-            return False
-        control = self.vis.get_view_control()
-        if mouse["down"] == MIDDLE or (mouse["down"] == LEFT and mouse["mods"] & CTRL):
-            control.translate(x - lx, y - ly, lx, ly)
-        elif mouse["down"] in (LEFT, RIGHT):
-            control.rotate(x - lx, y - ly, lx, ly)
-        return False
 
     def step(self) -> bool:
         """Process events and draw one frame; False once the window is closing."""

@@ -133,3 +133,17 @@ def face_view(vertices: np.ndarray, rig: Mapping, intrinsic: np.ndarray, width: 
     # OpenGL camera-to-world (looks along -Z, y up) -> open3d world-to-camera (+Z, y down)
     extrinsic = np.diag([1.0, -1.0, -1.0, 1.0]) @ np.linalg.inv(camera.pose)
     return out, extrinsic
+
+
+def view_ray(control, x: float, y: float) -> tuple[np.ndarray, np.ndarray]:
+    """The ray through window position ``(x, y)`` of an open3d view control's camera."""
+    params = control.convert_to_pinhole_camera_parameters()
+    return pixel_ray(np.asarray(params.intrinsic.intrinsic_matrix), np.asarray(params.extrinsic),
+                     x, y)
+
+
+def view_project(control, points: np.ndarray) -> np.ndarray:
+    """``(k, 3)`` mesh points -> ``(k, 2)`` window positions under a view control's camera."""
+    params = control.convert_to_pinhole_camera_parameters()
+    return project_points(np.asarray(params.intrinsic.intrinsic_matrix),
+                          np.asarray(params.extrinsic), points)

@@ -49,13 +49,9 @@ from autofdp.io.mesh import FaceMesh
 from autofdp.review.controller import (
     BINDINGS,
     CTRL,
-    LEFT,
-    MIDDLE,
-    PRESS,
     RELEASE,
     REPEAT,
     REPEATABLE,
-    RIGHT,
     SHIFT,
     Binding,
     ReviewController,
@@ -63,6 +59,7 @@ from autofdp.review.controller import (
     terminal_say,
 )
 from autofdp.review.model import ReviewModel
+from autofdp.review.mouse import MouseNavigation
 from autofdp.review.view import (
     BASE_COLOUR,
     LABEL_COLOUR,
@@ -75,16 +72,12 @@ from autofdp.review.view import (
     confidence_colour,
     face_view,
     heat_colours,
-    pixel_ray,
-    project_points,
+    view_project,
+    view_ray,
 )
 from autofdp.review.x11 import WindowTitle, check_display
 
 logger = logging.getLogger(__name__)
-
-#: A press and release closer than this (pixels) is a click, not a drag.
-CLICK_SLOP = 4.0
-
 
 class ReviewWindow:
     """The open3d window over a controller.
@@ -119,7 +112,8 @@ class ReviewWindow:
             raise AutofdpError("cannot open the review window: no display (set DISPLAY, or run "
                                "under xvfb-run)")
         self.title = WindowTitle(self._initial_title, say=lambda _t: None)
-        self._mouse = {"down": None, "press": (0.0, 0.0), "last": (0.0, 0.0), "mods": 0}
+        # shift+click moves a point: a shifted drag does not turn the view
+        self._mouse = MouseNavigation(self.click_pixel, still_with=SHIFT)
         self._build_geometry()
         self._register()
         self.refresh()
@@ -306,8 +300,8 @@ class ReviewWindow:
         for key in keys:
             self.vis.register_key_action_callback(
                 key, lambda _vis, action, mods, key=key: self._on_key(key, action, mods))
-        self.vis.register_mouse_button_callback(self._on_mouse_button)
-        self.vis.register_mouse_move_callback(self._on_mouse_move)
+        self.vis.register_mouse_button_callback(self._mouse.on_button)
+        self.vis.register_mouse_move_callback(self._mouse.on_move)
 
     def _on_key(self, key: int, action: int, mods: int) -> bool:
         if action == RELEASE:
@@ -341,9 +335,7 @@ class ReviewWindow:
 
     def click_pixel(self, x: float, y: float, mods: int = 0) -> bool:
         """A click at a window position (what the mouse callback calls on a click)."""
-        params = self.vis.get_view_control().convert_to_pinhole_camera_parameters()
-        origin, direction = pixel_ray(np.asarray(params.intrinsic.intrinsic_matrix),
-                                      np.asarray(params.extrinsic), x, y)
+        origin, direction = view_ray(self.vis.get_view_control(), x, y)
         hit = self.picker.pick(origin, direction)
         if hit is None:
             return False
@@ -355,35 +347,7 @@ class ReviewWindow:
 
     def project(self, points: np.ndarray) -> np.ndarray:
         """``(k, 3)`` mesh points -> ``(k, 2)`` window positions under the current camera."""
-        params = self.vis.get_view_control().convert_to_pinhole_camera_parameters()
-        return project_points(np.asarray(params.intrinsic.intrinsic_matrix),
-                              np.asarray(params.extrinsic), points)
-
-    def _on_mouse_button(self, _vis, button: int, action: int, mods: int) -> bool:
-        mouse = self._mouse
-        if action == PRESS:
-            mouse.update(down=button, press=mouse["last"], mods=mods)
-            return False
-        pressed, (px, py) = mouse["down"], mouse["press"]
-        mouse["down"] = None
-        x, y = mouse["last"]
-        if pressed == LEFT and np.hypot(x - px, y - py) < CLICK_SLOP:
-            self.click_pixel(x, y, mouse["mods"])
-        return False
-
-    def _on_mouse_move(self, _vis, x: float, y: float) -> bool:
-        mouse = self._mouse
-        lx, ly = mouse["last"]
-        mouse["last"] = (x, y)
-        if mouse["down"] is None:
-            return False
-        control = self.vis.get_view_control()
-        # as open3d's own Visualizer::MouseMoveCallback, which registering a callback replaces
-        if mouse["down"] == MIDDLE or (mouse["down"] == LEFT and mouse["mods"] & CTRL):
-            control.translate(x - lx, y - ly, lx, ly)
-        elif mouse["down"] in (LEFT, RIGHT) and not mouse["mods"] & SHIFT:
-            control.rotate(x - lx, y - ly, lx, ly)
-        return False
+        return view_project(self.vis.get_view_control(), points)
 
     # -- loop ---------------------------------------------------------------------------------
 
