@@ -164,7 +164,8 @@ def capture_command(args: argparse.Namespace) -> int:
     from autofdp.workflow import capture_to_files
 
     capture_to_files(Path(args.video), Path(args.output), neutral_frames=args.neutral_frames,
-                     neutral_frame=args.neutral_frame, report=Reporter(args.quiet))
+                     neutral_frame=args.neutral_frame,
+                     csv_path=Path(args.csv) if args.csv else None, report=Reporter(args.quiet))
     return 0
 
 
@@ -302,6 +303,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("capture", parents=[common], help="FAPs from a video of a face")
     p.add_argument("video", help="any video ffmpeg reads (one face, starting at rest)")
     p.add_argument("-o", "--output", required=True, help=".fap file to write")
+    p.add_argument("--csv", help="also the take as Live Link Face ARKit weights (.csv)")
     neutral = p.add_mutually_exclusive_group()
     neutral.add_argument("--neutral-frames", type=int, metavar="N",
                          help="the neutral is the mean of the first N frames with a face "

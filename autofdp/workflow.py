@@ -287,17 +287,23 @@ def _counter(report: Report, what: str) -> Callable[[int, int], None]:
 
 
 def capture_to_files(video_path: Path, fap_path: Path, *, neutral_frames: int | None = None,
-                     neutral_frame: int | None = None, report: Report = _quiet) -> dict:
+                     neutral_frame: int | None = None, csv_path: Path | None = None,
+                     report: Report = _quiet) -> dict:
     """Capture the FAPs of the face in ``video_path`` and write them to ``fap_path``.
 
-    Every output of the take is staged and appears together, or not at all. The ARKit table
-    (``--csv take.csv``, Live Link Face weights) plugs in here: one more entry in the
-    ``check_output_paths`` call and one more ``staged.path`` written from ``take.stream``.
+    ``csv_path``: the same take as Live Link Face ARKit weights (``autofdp/data/arkit.csv``'s
+    map, fitted as ``autofdp convert clip.fap -o clip.csv`` does). Every output of the take is
+    staged and appears together, or not at all.
     """
+    from autofdp.animate.animation import stream_values
     from autofdp.animate.fapfile import write_fap
+    from autofdp.animate.livelink import values_to_take, write_live_link
     from autofdp.capture.take import NEUTRAL_FRAMES, CaptureOptions, capture_video
 
-    check_output_paths({"-o": ("fap", fap_path)}, {"video": video_path})
+    outputs = {"-o": ("fap", fap_path)}
+    if csv_path is not None:
+        outputs["--csv"] = ("csv", csv_path)
+    check_output_paths(outputs, {"video": video_path})
     options = CaptureOptions(
         neutral_frames=NEUTRAL_FRAMES if neutral_frames is None else neutral_frames,
         neutral_frame=neutral_frame)
@@ -310,11 +316,17 @@ def capture_to_files(video_path: Path, fap_path: Path, *, neutral_frames: int | 
     report(f"{video_path.name}: {take.stream.n_frames} frames at {take.stream.fps:g} fps, face "
            f"in {found} ({take.track.detections} detections); neutral: frames "
            f"{take.neutral.frames[0]}-{take.neutral.frames[-1]}")
+    paths = {"fap": fap_path}
     with StagedOutputs() as staged:
         write_fap(take.stream, staged.path(fap_path))
-        # the ARKit CSV (issue 13) is written here, from take.stream, into staged.path(csv_path)
-    report(f"wrote {fap_path}")
-    return {"take": take, "paths": {"fap": fap_path}}
+        if csv_path is not None:
+            arkit = values_to_take(stream_values(take.stream), take.stream.frame_numbers,
+                                   take.stream.fps)
+            write_live_link(arkit, staged.path(csv_path))
+            paths["csv"] = csv_path
+    for path in paths.values():
+        report(f"wrote {path}")
+    return {"take": take, "paths": paths}
 
 
 def _counter_of_unknown(report: Report, what: str) -> Callable[[int, int], None]:

@@ -290,3 +290,24 @@ def test_the_outline_chin_sliding_is_not_the_jaw():
     take = faps_from_track(_track(frames, np.ones(2, bool)), 25.0, CaptureOptions(
         neutral_frame=0, smooth=False))
     assert take.stream.values[1, 3] == 0
+
+
+def test_cli_capture_csv_is_the_same_take_as_live_link_weights(tmp_path, capsys):
+    from autofdp.animate.livelink import is_live_link, read_live_link
+
+    fap, csv = tmp_path / "take.fap", tmp_path / "take.csv"
+    assert main(["capture", str(VIDEO), "-o", str(fap), "--csv", str(csv)]) == 0
+    err = capsys.readouterr().err
+    assert f"wrote {fap}" in err and f"wrote {csv}" in err
+    assert is_live_link(csv)
+    take, arkit = read_fap(fap), read_live_link(csv)
+    assert arkit.n_frames == take.n_frames
+    # the jaw's own event shows in ARKit's jawOpen
+    from autofdp.animate.arkit import ARKIT_NAMES
+
+    jaw = arkit.weights[:, list(ARKIT_NAMES).index("jawOpen")]
+    assert np.corrcoef(jaw, take.values[:, 3])[0, 1] > 0.9
+    # a wrong kind of name is refused before any work, nothing written
+    assert main(["capture", str(VIDEO), "-o", str(tmp_path / "b.fap"), "--csv",
+                 str(tmp_path / "b.txt"), "-q"]) == 2
+    assert not (tmp_path / "b.fap").exists()
