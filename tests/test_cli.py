@@ -57,7 +57,7 @@ def _bad_meshes(folder: Path) -> dict[str, Path]:
     [
         ("missing", "not found"), ("directory", "directory"), ("extension", ".xyz"),
         ("empty", "empty"), ("corrupt", "corrupt.glb"), ("points", "faces"),
-        ("nan", "nan"), ("sphere", "no face found"),
+        ("nan", "nan"), ("sphere", "no face found"), ("sphere", "--hint hints.json"),
     ],
 )
 def test_label_bad_mesh(tmp_path, capsys, case, words):

@@ -153,7 +153,8 @@ def frontalise(
                     break
                 raise MeshError(
                     f"{mesh.path}: no face found on the mesh ({lm.reason}); check its "
-                    "orientation (--up/--front, or --auto-orient) or that it is a face"
+                    "orientation (--up/--front, or --auto-orient), or for a stylized or "
+                    "animal head give its eyes, nose tip and mouth corners with --hint hints.json"
                 )
             # A face seen obliquely gives rough axes, and the turn they ask for can overshoot
             # into a view the detector does not take (a random rotation of ICT: presence

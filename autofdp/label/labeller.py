@@ -254,7 +254,8 @@ def _label(
     if score < MIN_FACE_SCORE:
         raise MeshError(
             f"{mesh.path}: no face found on the mesh (best detector score {score:.2f}); "
-            "check its orientation (--up/--front, or --auto-orient) or that it is a face"
+            "check its orientation (--up/--front, or --auto-orient), or for a stylized or "
+            "animal head give its eyes, nose tip and mouth corners with --hint hints.json"
         )
     aimed = face_camera_from_box(scene, whole, face.box)
     if aimed is None:
