@@ -45,6 +45,7 @@ from autofdp.label.frontal import (
 )
 from autofdp.label.geometry_hints import geometric_hint_candidates
 from autofdp.label.head_points import GEOMETRY_CONFIDENCE, head_points
+from autofdp.label.lip_line import lip_fdps, trace_lip_line
 from autofdp.label.mouth import surfaces_behind_lips, tongue_points
 from autofdp.label.openings import boundary_loops
 from autofdp.label.orient import MIN_FACE_SCORE, choose_orientation, find_face_box
@@ -61,7 +62,13 @@ from autofdp.label.selfcheck import (
     mirror_images,
     plane_of_symmetry,
 )
-from autofdp.label.template import hint_frame, snap_hints, template_anchors, template_landmarks
+from autofdp.label.template import (
+    face_forward,
+    hint_frame,
+    snap_hints,
+    template_anchors,
+    template_landmarks,
+)
 from autofdp.label.to_rig import assemble_rig
 from autofdp.label.views import (
     DEFAULT_VIEWS,
@@ -426,6 +433,10 @@ def _label_from_template(
     scene.notes.append("the detector did not find the face: labelled from the five hints and "
                        "a face template laid on the mesh; check the points in `autofdp review`")
     estimates, missing = _map_fdps(scene, consensus, landmarks, template, es, {}, symmetry)
+    traced = _lips_on_the_slit(scene, estimates, hints, es)
+    _jaw_corners_mirrored(estimates, float(hints[:2, 0].mean()), es, scene.caster)
+    if traced:
+        stage("lips", f"lips traced along the mouth's slit ({traced} points)")
     # The hinted points are the user's own.
     for fdp, k in (("3.6", 0), ("3.5", 1), ("9.3", 2), ("8.4", 3), ("8.3", 4)):
         if fdp != "9.3" or keep_nose:  # else the most protruding point near the hint
@@ -442,6 +453,88 @@ def _label_from_template(
     rig["labelling"]["doubts"] = [d.as_dict() for d in self_check(scene, rig, spread)]
     stage("selfcheck", f"self-check: {len(rig['labelling']['doubts'])} doubts")
     return rig
+
+
+def _lips_on_the_slit(scene: LabelScene, estimates: dict[str, FdpEstimate], hints: np.ndarray,
+                      es: float) -> int:
+    """Put the template's lip points on the mouth's slit traced between the hinted corners
+    (:mod:`autofdp.label.lip_line`), in place; the number of points moved (0 when the slit's
+    middle shows no slit: the template's lips stay)."""
+    forward = face_forward(hints)
+    corners = hints[3:5]
+    guess = _on_surface_from(scene.caster, corners.mean(axis=0), forward, es)
+    midline_x = float(hints[:2, 0].mean())
+    guess[0] = midline_x
+    guess = scene.caster.closest(guess[None])[0][0]
+    line = trace_lip_line(scene.caster, corners[0], corners[1], guess, es)
+    if line.depth[len(line.depth) // 2] <= 0:
+        return 0
+    points = lip_fdps(line)
+    if not points["8.1"][1] > points["8.2"][1] or points["2.2"][1] < points["2.3"][1]:
+        return 0  # the probes read no lips above and below a slit (a round hole): keep them
+    for fdp, p in points.items():
+        if fdp in estimates:
+            estimates[fdp].point = p
+            estimates[fdp].method = "template+lip_line"
+    _snout_midline(scene, estimates, midline_x, es)
+    return len(points)
+
+
+def _snout_midline(scene: LabelScene, estimates: dict[str, FdpEstimate], midline_x: float,
+                   es: float) -> None:
+    """Under a snout, the nose's bottom (9.15) and the chin (2.1) of the template are not
+    above and below the traced lips (the snout's tip overhangs its mouth in the face frame
+    of eyes and mouth corners): 9.15 then goes on the surface half way from the upper
+    lip's middle up to the nose tip, and 2.1 to the lowest midline vertex under the lower
+    lip (within 0.5 ES0 behind it and 0.1 in front), in place. A face whose points are
+    already in that order keeps them."""
+    y = {i: estimates[i].point[1] for i in ("9.3", "9.15", "8.1", "8.2", "2.1")
+         if i in estimates}
+    if len(y) < 5:
+        return
+    if not y["9.15"] > y["8.1"]:
+        between = estimates["8.1"].point + 0.5 * (estimates["9.3"].point
+                                                  - estimates["8.1"].point)
+        estimates["9.15"].point = scene.caster.closest(between[None])[0][0]
+        estimates["9.15"].method = "template+snout"
+    if not y["2.1"] < y["8.2"]:
+        lip = estimates["8.2"].point
+        v = scene.vertices[scene.used]
+        near = ((np.abs(v[:, 0] - midline_x) < 0.05 * es) & (v[:, 1] < lip[1])
+                & (v[:, 2] > lip[2] - 0.5 * es) & (v[:, 2] < lip[2] + 0.1 * es))
+        if near.any():
+            estimates["2.1"].point = v[near][np.argmin(v[near][:, 1])]
+            estimates["2.1"].method = "template+snout"
+
+
+#: Jaw corners of a template labelling farther apart than this (ES0) from each other's mirror
+#: image: one is on a cheek (the goat's right one, 0.81 ES0 forward of its left).
+JAW_MIRROR_LIMIT = 0.3
+
+
+def _jaw_corners_mirrored(estimates: dict[str, FdpEstimate], midline_x: float, es: float,
+                          caster: SurfaceCaster) -> None:
+    """Template jaw corners 2.13/2.14 that do not mirror each other: the one farther back
+    (the jaw's corner is behind the cheek's bulge, which the side rays may find instead) is
+    kept and mirrored onto the other side (in place)."""
+    if not {"2.13", "2.14"} <= set(estimates):
+        return
+    left, right = estimates["2.13"], estimates["2.14"]
+    image = right.point * np.array([-1.0, 1.0, 1.0]) + np.array([2 * midline_x, 0.0, 0.0])
+    if np.linalg.norm(image - left.point) <= JAW_MIRROR_LIMIT * es:
+        return
+    keep, other = (left, right) if left.point[2] < right.point[2] else (right, left)
+    mirrored = keep.point * np.array([-1.0, 1.0, 1.0]) + np.array([2 * midline_x, 0.0, 0.0])
+    other.point = caster.closest(mirrored[None])[0][0]
+    other.method = "template+mirrored"
+
+
+def _on_surface_from(caster: SurfaceCaster, point: np.ndarray, forward: np.ndarray, es: float
+                     ) -> np.ndarray:
+    """Where a ray from two eye distances in front of ``point`` back along ``forward`` meets
+    the surface (the closest surface point when it meets nothing)."""
+    hit = caster.cast((point + 2.0 * es * forward)[None], (-forward)[None])
+    return hit.point[0].copy() if hit.hit[0] else caster.closest(point[None])[0][0]
 
 
 def _map_fdps(

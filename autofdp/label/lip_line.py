@@ -1,0 +1,251 @@
+"""The lips of a face the detector did not see, traced on the geometry between the corners.
+
+When a head is labelled from five hints and the face template (:mod:`autofdp.label.template`),
+the template's lips are a human mouth warped onto the corners: on a snout (the corpus's goat)
+they bunch under its tip, far from the slit. :func:`trace_lip_line` finds the slit itself: a
+curve from one mouth corner over the midline to the other, each of its samples moved to where
+a probe across the mouth (rays along the surface's inward normal, side by side across the
+curve) finds the surface deepest below its own upper hull: the mouth's opening, or the groove
+of a closed mouth. The same probe gives each sample's inner lip edges (where the depth falls to
+half) and its outer ones (where it has faded out, or the lip sticks out most).
+:func:`lip_fdps` names the MPEG-4 lip points on the traced line.
+
+Working frame of the labeller (+Y up the face, +Z out of it, the plane of symmetry x =
+``midline_x``), lengths in the frame's units; ``es`` is the eye separation.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from autofdp.render.raycast import SurfaceCaster
+
+#: Samples along each half of the line (corner to midline).
+HALF_SAMPLES = 8
+
+#: The probe across the mouth: half its width, its rays' count, how far above the surface the
+#: rays start (ES0). 0.2 ES0 covers a snout's lips (the goat's open corner is 0.1 ES0 tall)
+#: and a human's (the upper lip 0.15 ES0) without reaching the nose's tip from the slit.
+PROBE_HALF_WIDTH, PROBE_RAYS, PROBE_LIFT = 0.1, 41, 0.15
+
+#: A probe whose deepest point is less than this below the hull (ES0) found no slit: its
+#: sample stays where it was.
+MIN_SLIT_DEPTH = 0.004
+
+#: The outer lip edge is at most this far (ES0) beyond the inner one.
+MAX_LIP_HEIGHT = 0.12
+
+#: Moves of the whole line (probe, move, mirror, smooth).
+ITERATIONS = 4
+
+
+@dataclass(frozen=True)
+class LipLine:
+    """A traced mouth, ``(k, 3)`` each, right corner to left (k = 2 * HALF_SAMPLES + 1).
+
+    Attributes
+    ----------
+    centre : the slit's middle (the line itself).
+    inner_upper, inner_lower : the lips' inner edges above and below it.
+    outer_upper, outer_lower : the lips' outer edges.
+    depth : (k,) float
+        How deep each sample's slit is below its hull (ES0); 0 where none was found.
+    """
+
+    centre: np.ndarray
+    inner_upper: np.ndarray
+    inner_lower: np.ndarray
+    outer_upper: np.ndarray
+    outer_lower: np.ndarray
+    depth: np.ndarray
+
+
+def upper_hull_gap(s: np.ndarray, h: np.ndarray) -> np.ndarray:
+    """How far each point ``(s[k], h[k])`` (s increasing) lies below the upper convex hull of
+    them all, ``(k,)`` (0 on the hull)."""
+    hull: list[int] = []
+    for k in range(len(s)):  # Andrew's monotone chain, upper part (a few dozen points)
+        while len(hull) >= 2:
+            a, b = hull[-2], hull[-1]
+            if (s[b] - s[a]) * (h[k] - h[a]) - (h[b] - h[a]) * (s[k] - s[a]) >= 0:
+                hull.pop()
+            else:
+                break
+        hull.append(k)
+    return np.interp(s, s[hull], h[hull]) - h
+
+
+@dataclass(frozen=True)
+class Probe:
+    """One probe's reading: positions along ``across`` (frame units) of the slit's middle, the
+    inner and outer lip edges above (+) and below (-) it, and the slit's depth (ES0)."""
+
+    centre: float
+    inner: tuple[float, float]
+    outer: tuple[float, float]
+    depth: float
+
+
+def read_probe(s: np.ndarray, gap: np.ndarray, es: float) -> Probe | None:
+    """The slit in one probe: ``s (k,)`` positions across the mouth (increasing, 0 = the
+    sample), ``gap (k,)`` depths below the hull (frame units). None when it is too shallow.
+
+    The middle is the deepest point, favouring those near the sample (the depth times
+    ``1 - |s| / (2 w)``); the inner edges are where the depth falls below half of it, the
+    outer ones where it falls below a tenth (the lips' bulges), at most
+    :data:`MAX_LIP_HEIGHT` beyond.
+    """
+    width = float(np.max(np.abs(s)))
+    k = int(np.argmax(gap * (1.0 - np.abs(s) / (2.0 * width))))
+    deepest = float(gap[k])
+    if deepest < MIN_SLIT_DEPTH * es:
+        return None
+
+    def edge(step: int, level: float, start: int) -> int:
+        j = start
+        while 0 <= j + step < len(s) and gap[j + step] >= level * deepest:
+            j += step
+        return j
+
+    up_in, low_in = edge(1, 0.5, k), edge(-1, 0.5, k)
+    up_out, low_out = edge(1, 0.1, up_in), edge(-1, 0.1, low_in)
+    cap = MAX_LIP_HEIGHT * es
+    return Probe(float(s[k]), (float(s[up_in]), float(s[low_in])),
+                 (min(float(s[up_out]), s[up_in] + cap), max(float(s[low_out]), s[low_in] - cap)),
+                 deepest / es)
+
+
+def _smooth(values: np.ndarray) -> np.ndarray:
+    """Values along a line ``(k, ...)`` averaged with their neighbours' (1-2-1)."""
+    padded = np.concatenate([values[:1], values, values[-1:]])
+    return 0.25 * (padded[:-2] + 2.0 * padded[1:-1] + padded[2:])
+
+
+def sweep_directions(right: np.ndarray, forward: np.ndarray, count: int) -> np.ndarray:
+    """``count`` unit directions ``(count, 3)`` in the mouth's plane from ``right`` (toward
+    the right corner) round ``forward`` to ``-right``, evenly by angle."""
+    angle = np.linspace(0.0, np.pi, count)[:, None]
+    return np.cos(angle) * right + np.sin(angle) * forward
+
+
+def probe(caster: SurfaceCaster, centre: np.ndarray, directions: np.ndarray,
+          across: np.ndarray, offsets: np.ndarray, es: float) -> tuple[list[Probe | None],
+                                                                      np.ndarray]:
+    """Probe across the mouth along each sweep direction: rays from outside toward the
+    mouth's ``centre``, their starts ``offsets (k,)`` along ``across`` (up the face) plus
+    the probe's spread. Returns the probes (positions relative to each offset) and the
+    rays' depths ``(k, r)`` from their starts."""
+    s = np.linspace(-PROBE_HALF_WIDTH, PROBE_HALF_WIDTH, PROBE_RAYS) * es
+    origins = (centre + directions[:, None] * (3.0 * es)
+               + across * (offsets[:, None, None] + s[None, :, None]))
+    rays = np.repeat(-directions[:, None], PROBE_RAYS, axis=1)
+    hits = caster.cast(origins.reshape(-1, 3), np.ascontiguousarray(rays.reshape(-1, 3)))
+    depth = np.where(hits.hit, hits.distance, np.inf).reshape(len(directions), PROBE_RAYS)
+    # A ray that meets nothing went through an opening: deeper than the deepest seen.
+    finite = np.isfinite(depth)
+    deepest = np.where(finite, depth, -np.inf).max(axis=1, initial=0.0)
+    depth = np.where(finite, depth, deepest[:, None] + 0.1 * es)
+    return [read_probe(s, upper_hull_gap(s, -d), es) for d in depth], depth
+
+
+def _cast_at(caster: SurfaceCaster, centre: np.ndarray, directions: np.ndarray,
+             across: np.ndarray, offsets: np.ndarray, es: float) -> np.ndarray:
+    """Where the sweep rays at ``offsets (k,)`` along ``across`` meet the surface ``(k, 3)``
+    (a ray that meets nothing: its point nearest the centre)."""
+    origins = centre + directions * (3.0 * es) + np.outer(offsets, across)
+    hits = caster.cast(origins, np.ascontiguousarray(-directions))
+    return np.where(hits.hit[:, None], hits.point, origins - directions * (3.0 * es))
+
+
+def trace_lip_line(caster: SurfaceCaster, right_corner: np.ndarray, left_corner: np.ndarray,
+                   middle: np.ndarray, es: float) -> LipLine:
+    """The mouth's slit from ``right_corner`` round the front to ``left_corner``, all
+    ``(3,)``; ``middle`` is a first guess at its midline point (on the surface).
+
+    The mouth's plane holds the two corners and the middle; rays from outside toward the
+    corners' midpoint sweep it (:func:`sweep_directions`), and each ray's height across the
+    plane is moved to its probe's slit middle (the moves smoothed along the line and made
+    symmetric), :data:`ITERATIONS` times; the last probes give the lips' edges, and the line
+    runs half way between the inner ones. The corners stay where they are given.
+    """
+    right_corner, left_corner = np.asarray(right_corner, float), np.asarray(left_corner, float)
+    centre = 0.5 * (right_corner + left_corner)
+    right = right_corner - centre
+    right /= max(float(np.linalg.norm(right)), 1e-300)
+    forward = np.asarray(middle, float) - centre
+    forward -= (forward @ right) * right
+    forward /= max(float(np.linalg.norm(forward)), 1e-300)
+    across = np.cross(right, forward)
+    across *= 1.0 if across[1] >= 0 else -1.0
+    count = 2 * HALF_SAMPLES + 1
+    directions = sweep_directions(right, forward, count)
+    offsets = np.zeros(count)
+    for _ in range(ITERATIONS):
+        probes, _ = probe(caster, centre, directions, across, offsets, es)
+        shift = np.array([0.0 if p is None else p.centre for p in probes])
+        offsets += _smooth(0.5 * (shift + shift[::-1]))  # a symmetric mouth
+        offsets[[0, -1]] = 0.0
+    probes, _ = probe(caster, centre, directions, across, offsets, es)
+    found = np.array([p is not None for p in probes])
+    depth = np.array([0.0 if p is None else p.depth for p in probes])
+
+    def edge(pick) -> np.ndarray:
+        values = np.array([0.0 if p is None else pick(p) for p in probes])
+        values = 0.5 * (values + values[::-1])
+        points = _cast_at(caster, centre, directions, across, offsets + values, es)
+        points[0], points[-1] = right_corner, left_corner
+        return points
+
+    edges = {name: edge(pick) for name, pick in (
+        ("iu", lambda p: p.inner[0]), ("il", lambda p: p.inner[1]),
+        ("ou", lambda p: p.outer[0]), ("ol", lambda p: p.outer[1]))}
+    line = 0.5 * (edges["iu"] + edges["il"])
+    for name in edges:  # where no slit was found, the lips meet on the sweep's outline
+        edges[name][~found] = _cast_at(caster, centre, directions, across, offsets, es)[~found]
+    line[~found] = edges["iu"][~found]
+    return LipLine(line, edges["iu"], edges["il"], edges["ou"], edges["ol"], depth)
+
+
+def _at(curve: np.ndarray, fraction: float) -> np.ndarray:
+    """The point a ``fraction`` of the way along the polyline ``curve (k, 3)`` by length."""
+    step = np.linalg.norm(np.diff(curve, axis=0), axis=1)
+    where = np.concatenate([[0.0], np.cumsum(step)])
+    target = fraction * where[-1]
+    return np.array([np.interp(target, where, curve[:, c]) for c in range(3)])
+
+
+#: Where along each half (corner 0 -> middle 1, by length) the lip points sit: the inner
+#: corners just inside the outer ones, the midpoints half way, the Cupid's bow peaks at 0.75
+#: (the bundled face's landmarks 37/267 are 0.74-0.78 of the way from its corners).
+INNER_CORNER_AT, MIDPOINT_AT, BOW_AT = 0.08, 0.5, 0.75
+
+
+def lip_fdps(line: LipLine) -> dict[str, np.ndarray]:
+    """The MPEG-4 lip points ``{fdp: (3,)}`` on a traced line (corners excluded: 8.3/8.4 are
+    the line's ends, kept by the caller)."""
+    n = len(line.centre)
+    half = n // 2
+    right = slice(0, half + 1)
+    left = slice(n - 1, half - 1, -1)  # left corner to the middle
+    out: dict[str, np.ndarray] = {
+        "8.1": line.outer_upper[half], "8.2": line.outer_lower[half],
+        "2.2": line.inner_upper[half], "2.3": line.inner_lower[half],
+    }
+    for half_slice, ids in (
+            (right, {"2.5": "c", "2.7": "iu", "2.9": "il", "8.6": "ou", "8.8": "ol",
+                          "8.9": "bow"}),
+            (left, {"2.4": "c", "2.6": "iu", "2.8": "il", "8.5": "ou", "8.7": "ol",
+                         "8.10": "bow"})):
+        curves = {"c": line.centre[half_slice], "iu": line.inner_upper[half_slice],
+                  "il": line.inner_lower[half_slice], "ou": line.outer_upper[half_slice],
+                  "ol": line.outer_lower[half_slice]}
+        for fdp, key in ids.items():
+            if key == "c":
+                out[fdp] = _at(curves["c"], INNER_CORNER_AT)
+            elif key == "bow":
+                out[fdp] = _at(curves["ou"], BOW_AT)
+            else:
+                out[fdp] = _at(curves[key], MIDPOINT_AT)
+    return out
