@@ -268,8 +268,9 @@ def test_suzanne_labels_from_its_shape_and_from_hints(tmp_path, capsys):
 @needs_shared
 def test_goat_with_hints_writes_a_rig(tmp_path):
     """The corpus's goat: no face found automatically (exit 2); with five hints (picked by eye on
-    a render of the file) the rig is written, with the eyes, brows and nose on their features;
-    the mouth of a snout is doubted (exit 4)."""
+    a render of the file) it labels without doubt (exit 0; it was 4 before the lips were traced
+    along its slit): the eyes, brows and nose on their features, the lips along the mouth (the
+    overview and close renders looked at), in a face's order."""
     from conftest import MESHES
 
     goat = MESHES / "goathead" / "goathead.obj"
@@ -284,8 +285,15 @@ def test_goat_with_hints_writes_a_rig(tmp_path):
     out = tmp_path / "goat.rig.json"
     assert main(["label", str(goat), "-o", str(out), "--no-regions", "-q"]) == 2
     assert main(["label", str(goat), "-o", str(out), "--hint", str(hints), "--no-regions",
-                 "-q"]) in (0, 4)
+                 "-q"]) == 0
     rig = json.loads(out.read_text())
+    assert rig["labelling"]["doubts"] == []
     p = selfcheck.face_points(rig)
-    assert p["4.3"][1] > p["3.5"][1] > p["9.3"][1]
+    assert p["4.3"][1] > p["3.5"][1] > p["9.3"][1] > p["9.15"][1] > p["8.1"][1] > p["8.2"][1]
+    assert p["8.2"][1] > p["2.1"][1]
+    assert rig["fdp"]["8.1"]["method"] == "template+lip_line"
+    # The lips' middles on the snout's front, within the mouth's width of the corners' middle
+    # (the template's bunched 0.1 ES0 under the snout's tip, behind the slit).
+    corners = 0.5 * (p["8.3"] + p["8.4"])
+    assert np.linalg.norm(p["8.1"] - corners) < np.linalg.norm(p["8.3"] - p["8.4"])
     assert p["3.7"][0] > p["3.11"][0] > 0 > p["3.8"][0] > p["3.12"][0]
