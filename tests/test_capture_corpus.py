@@ -88,9 +88,9 @@ def test_blinks_on_their_own_side(ict_sides):
     assert take.values[right, 20].max() > take.values[right, 19].max()
 
 
-@pytest.mark.xfail(strict=True, reason="lids r 0.44 / 0.53 < 0.8: the iris model follows the lid "
-                   "to about 600 of the 1024 and the rig's fully shut ICT lid crumples into a "
-                   "bright strip that reads half open again")
+@pytest.mark.xfail(strict=True, reason="lids r 0.59 / 0.68 < 0.8: the iris model follows the lid "
+                   "to about 600 of the 1024, and ICT's shut lid keeps a bright strip of its "
+                   "lower lid and films that reads half open again")
 def test_lids_correlate(ict_sides):
     truth, take = ict_sides
     for fap in (19, 20):
