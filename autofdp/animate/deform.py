@@ -843,8 +843,10 @@ class Deformer:
             rot = joint.rotations[0]
             angle = values[:, rot.fap] * rot.radians_per_unit
             far = np.flatnonzero(np.abs(angle) > SERIES_LIMIT)
+            if far.size == 0:
+                continue  # the common case: the series played the whole block
             band = (joint.weights != 0) & (np.abs(joint.weights - 1.0) > RIGID_TOLERANCE)
-            if far.size == 0 or not band.any():
+            if not band.any():
                 continue
             ids = joint.vertices[band]
             rest = self.neutral[ids].astype(np.float64)
