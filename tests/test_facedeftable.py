@@ -21,7 +21,13 @@ from autofdp.geometry.components import connected_parts
 from autofdp.resources import fap_table
 from autofdp.rig import rotations
 from autofdp.rig.assemble import animation_data
-from autofdp.rig.facedeftable import build_tables, faps_of, translation_faps
+from autofdp.rig.facedeftable import (
+    build_tables,
+    carried_points,
+    carried_weights,
+    faps_of,
+    translation_faps,
+)
 from autofdp.rig.regions import RegionBuilder
 
 
@@ -81,10 +87,41 @@ def test_fap_moves_its_fdp_exactly_along_table_c1():
         assert (moved[outside] == v[outside]).all()
         # Inside, each vertex moves along the same direction by at most its region's weight
         # (the group's FAPs share it out: facedeftable.blend_group), the FDP by exactly 1.
-        w = regions[table.fdp].weights
+        # A FAP that carries other points (motion_fields.csv) has their regions' envelope.
         norm = np.linalg.norm(table.motion, axis=1)
-        assert norm[0] == pytest.approx(1.0) and (norm <= w + 1e-12).all()
+        if fap in carried_points():
+            assert norm[0] == pytest.approx(1.0) and (norm <= 1.0 + 1e-12).all()
+        else:
+            w = regions[table.fdp].weights
+            assert norm[0] == pytest.approx(1.0) and (norm <= w + 1e-12).all()
         np.testing.assert_allclose(np.cross(table.motion, direction), 0.0, atol=1e-12)
+
+
+def test_squeeze_draws_the_whole_brow_as_one_sheet():
+    # squeeze_l_eyebrow (37) is Table C-1's motion of 4.1; the corrugator draws the middle and
+    # outer brow (4.3, 4.5) in with it (motion_fields.csv `carries`). Brow points 0.3 apart on
+    # the flat disc, regions of radius 0.2: without the carry, 4.3 and 4.5 would stay still.
+    v, f = polar_disc()
+    rig = flat_rig(v, 0)
+    brow = {"4.1": 0, "4.3": 1 + 2 * 24, "4.5": 1 + 5 * 24}  # centre, ring 3 and ring 6, x > 0
+    rig["fdp"] = {k: {"vertex": i, "position": v[i].tolist()} for k, i in brow.items()}
+    builder = RegionBuilder(v, f, rig, barriers=False)
+    regions = {k: builder.build(k, radius=0.2) for k in brow}
+    assert carried_points()[37] == ("4.3", "4.5")
+    tables = build_tables(regions, rig)
+    value = 200.0
+    moved = apply_tables(v, tables, rig["fapu"], {37: value})
+    step = value * rig["fapu"]["ES0"] / 1024 * np.array([-1.0, 0.0, 0.0])
+    for k, i in brow.items():
+        np.testing.assert_allclose(moved[i] - v[i], step, atol=1e-12, err_msg=k)
+    # The sheet is the regions' envelope: the union of their vertices, within (0, 1].
+    ids, w = carried_weights([regions[k] for k in brow])
+    union = np.unique(np.concatenate([regions[k].vertices for k in brow]))
+    assert ids[0] == 0 and set(ids) == set(union) and len(ids) == len(union)
+    assert (w > 0).all() and (w <= 1.0).all()
+    # The raises of the same points are still Table C-1's own regions, each point alone.
+    raised = apply_tables(v, tables, rig["fapu"], {33: value})
+    assert np.allclose(raised[brow["4.1"]], v[brow["4.1"]])
 
 
 def test_open_jaw_uses_mns_as_table_c1_says():

@@ -72,7 +72,19 @@ def faps_of(fdp_id: str) -> list[int]:
 @cache
 def motion_fields() -> dict[int, str]:
     """``{fap: "tangent" | "normal"}`` from ``autofdp/data/motion_fields.csv``."""
-    return {int(row["fap"]): row["field"] for row in read_table("motion_fields.csv")}
+    return {int(row["fap"]): row["field"] for row in read_table("motion_fields.csv")
+            if row["field"]}
+
+
+@cache
+def carried_points() -> dict[int, tuple[str, ...]]:
+    """``{fap: (fdp, ...)}``: the other feature points a FAP moves with its own, as one sheet.
+
+    From the ``carries`` column of ``autofdp/data/motion_fields.csv`` (the corrugator that
+    squeezes a brow draws the whole brow, not only the inner point Table C-1 names).
+    """
+    return {int(row["fap"]): tuple(row["carries"].split()) for row in
+            read_table("motion_fields.csv") if row["carries"].strip()}
 
 
 #: A surface that would turn the FAP's motion by more than this (degrees) out of Table C-1's
@@ -184,8 +196,42 @@ def build_tables(regions: Mapping, rig: Mapping, *, exclude: Collection[int] = (
         for fap, region, weights in zip(group, group_regions, blend_group(group_regions),
                                         strict=True):
             out[fap] = build_table(fap, region.vertices, weights, frame, normals)
+    for fap, carried in carried_points().items():
+        if fap in out:
+            sheet = [regions[translation_faps()[fap][0]]] + [regions[c] for c in carried
+                                                              if c in regions]
+            out[fap] = build_table(fap, *carried_weights(sheet), frame, normals)
     logger.debug("%d FaceDefTables", len(out))
     return out
+
+
+def carried_weights(regions: Sequence) -> tuple[np.ndarray, np.ndarray]:
+    """One sheet's weights from the regions of the points a FAP carries together.
+
+    ``E(x) = 1 - prod_m (1 - phi_m(x))``, the regions' envelope: 1 at every carried point (each
+    moves by the FAP's full value, as one sheet), each region's own fall-off at its edge, and
+    never above 1 where the regions overlap.
+
+    Parameters
+    ----------
+    regions : sequence of Region
+        The FAP's own FDP's region first, then the carried points' regions.
+
+    Returns
+    -------
+    vertices : (k,) int64
+        The union of the regions' vertices, the first region's FDP vertex first.
+    weights : (k,) float64
+        ``E`` at those vertices, in (0, 1].
+    """
+    ids = np.unique(np.concatenate([np.asarray(r.vertices, np.int64) for r in regions]))
+    phi = np.zeros((len(regions), len(ids)))
+    for k, region in enumerate(regions):
+        phi[k, np.searchsorted(ids, region.vertices)] = region.weights
+    envelope = 1.0 - np.prod(1.0 - np.clip(phi, 0.0, 1.0), axis=0)
+    first = int(regions[0].vertex)
+    order = np.concatenate([[first], ids[ids != first]])
+    return order, envelope[np.searchsorted(ids, order)]
 
 
 #: Exponent of the inverse-distance (Shepard) share between the FDPs of one group.
