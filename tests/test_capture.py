@@ -164,6 +164,57 @@ def test_lids_read_from_the_iris_model_per_eye():
     assert np.abs(v[2, 19:23]).max() <= 2                    # a larger eye is no closing
 
 
+def _eye_image(opening: tuple[float, float]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A 200 x 120 frame with two eyes: skin, and per eye an iris the lids show ``opening``
+    (0 shut, 1 fully) of, a dark lash line at the upper lid; its eye points and iris centres."""
+    image = np.full((120, 200, 3), 200, np.uint8)
+    eyes = np.zeros((2, 71, 3))
+    centres = np.zeros((2, 3))
+    yy, xx = np.mgrid[:120, :200]
+    for eye, cx in enumerate((60, 140)):
+        cy, radius = 60, 8                       # an iris of 0.2 of the 40 px eye width
+        lid = cy - radius + 2 * radius * (1 - opening[eye])  # the upper lid's row
+        iris = ((xx - cx) ** 2 + (yy - cy) ** 2 <= radius ** 2) & (yy >= lid)
+        image[iris] = (70, 50, 40)
+        image[(np.abs(yy - lid) <= 1) & (np.abs(xx - cx) <= 20)] = 30  # the lashes
+        eyes[eye, 0, :2], eyes[eye, 8, :2] = (cx - 20, -cy), (cx + 20, -cy)
+        centres[eye, :2] = cx, -cy
+    return image, eyes, centres
+
+
+def test_iris_dark_share_falls_as_the_lid_covers_the_iris():
+    from autofdp.capture.iris_shade import iris_dark_share
+
+    shares = [iris_dark_share(*_eye_image((o, 1.0)))[0] for o in (1.0, 0.5, 0.0)]
+    assert shares[0] > 0.8                      # the open iris fills the disc
+    assert shares[0] > shares[1] > shares[2]    # the lid covers it
+    assert shares[2] < 0.15 * shares[0]         # shut: the lash line only
+    assert iris_dark_share(*_eye_image((0.0, 1.0)))[1] == pytest.approx(shares[0])  # per eye
+
+
+def test_a_shut_eye_whose_contour_reads_half_open_reads_more_closed_with_the_iris_gone():
+    # the iris model's contour says half closed in frames 1 and 2; in frame 2 the iris is gone
+    # (shut): the lids read further closed there, and on that eye only
+    from autofdp.capture.expression import EYE_MODEL_LOWER, EYE_MODEL_UPPER
+
+    base = _face()
+    frames = np.repeat(base[None], 3, axis=0)
+    eyes = np.repeat(_eye_points(base)[None], 3, axis=0)
+    eyes[:, :, EYE_MODEL_UPPER, 1], eyes[:, :, EYE_MODEL_LOWER, 1] = 6, -6  # 12 px open lids
+    eyes[1:, 1, EYE_MODEL_UPPER, 1] = 0          # the left eye's contour: half closed
+    track = _track(frames, np.ones(3, bool))
+    track.eye_points = eyes
+    track.iris_dark = np.array([[0.5, 0.5], [0.5, 0.25], [0.5, 0.0]])
+    v = faps_from_track(track, 25.0, CaptureOptions(neutral_frame=0, smooth=False)).stream.values
+    assert v[2, 19] > 1.3 * v[1, 19] > 0          # shut reads more closed than half
+    assert v[2, 19] == pytest.approx(0.8 * 1024 * (0.5 + 1.0) / 2, rel=0.15)  # the two cues' mean
+    assert v[:, 20].max() == 0                     # the right eye stays open
+    # without an iris to see at rest (dark share 0 on the neutral) the contour alone is read
+    track.iris_dark = np.zeros((3, 2))
+    plain = faps_from_track(track, 25.0, CaptureOptions(neutral_frame=0, smooth=False))
+    assert plain.stream.values[2, 19] == pytest.approx(0.8 * 1024 * 0.5, rel=0.15)
+
+
 def test_expressions_are_read_in_the_head_frame():
     # the whole face turned and moved: no expression FAP may move
     base = _face()

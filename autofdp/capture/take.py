@@ -32,6 +32,10 @@ LID_MIN_CUTOFF = 4.0
 #: filter's lag took 0.04-0.05 off its correlation in the round trips (ICT 0.92 at 4 Hz, 0.88 at
 #: 1.5); the chin's landmark jitters little against a jaw travel of hundreds of MNS/1024.
 JAW_MIN_CUTOFF = 4.0
+#: The least share of an eye's iris disc that must be dark on the neutral for the iris cue to
+#: be read (an open eye shows 0.3-0.6 of it; below this the eyes are shut at rest or the
+#: eyeballs have no iris to see).
+MIN_NEUTRAL_IRIS = 0.1
 #: Neutral frames by default: the first 10 with a face (0.4 s at 25 frames/s).
 NEUTRAL_FRAMES = 10
 
@@ -113,7 +117,7 @@ def faps_from_track(track: LandmarkTrack, fps: float, options: CaptureOptions = 
     neutral_local = face_coordinates(neutral.points[None], neutral)[0]
     values[found] = expression_faps(local, neutral_local, neutral.fapu)
     if track.eye_points is not None:
-        values[found, 19:23] = eye_model_lids(track.eye_points, found, neutral)
+        values[found, 19:23] = eye_model_lids(track.eye_points, found, neutral, track.iris_dark)
     values[found, 48:51] = angles[found] / AU
     faps = captured_faps()
     if options.smooth:
@@ -128,17 +132,32 @@ def faps_from_track(track: LandmarkTrack, fps: float, options: CaptureOptions = 
     return Take(stream=stream, track=track, neutral=neutral, angles=angles)
 
 
-def eye_model_lids(eye_points: np.ndarray, found: np.ndarray, neutral: NeutralFace
-                   ) -> np.ndarray:
+def eye_model_lids(eye_points: np.ndarray, found: np.ndarray, neutral: NeutralFace,
+                   iris_dark: np.ndarray | None = None) -> np.ndarray:
     """FAPs 19-22 ``(found frames, 4)`` from the iris model's eye contours ``(f, 2, 71, 3)``.
 
-    The neutral opening and width of each eye are the means over the neutral's frames.
+    The neutral opening and width of each eye are the means over the neutral's frames. With
+    ``iris_dark (f, 2)`` (:func:`autofdp.capture.iris_shade.iris_dark_share`), each eye's
+    closing is the mean of two fractions: the contour's (``1 -`` opening over the neutral's) and
+    the iris' (``1 -`` dark share over the neutral's, the share of the iris the lids cover);
+    the contour reads a half-closed lid well and a shut one half open again, the iris reads a
+    shut eye and half of a half-closing (the lash line stays dark). An eye whose neutral shows
+    less than :data:`MIN_NEUTRAL_IRIS` of dark iris (eyes shut at rest, a mesh's plain
+    eyeballs) uses the contour alone.
     """
     aspect = eye_aspect(eye_points[found])
     rest = eye_points[neutral.frames]
     first, last = EYE_MODEL_CORNERS  # the corners, per eye
     width = np.linalg.norm(rest[:, :, last, :2] - rest[:, :, first, :2], axis=-1).mean(axis=0)
-    return lid_faps(aspect, eye_aspect(rest).mean(axis=0), width, neutral.fapu["IRISD0"])
+    neutral_aspect = eye_aspect(rest).mean(axis=0)
+    closing = 1.0 - aspect / neutral_aspect  # (found, 2), the contour's fraction
+    if iris_dark is not None:
+        neutral_dark = iris_dark[neutral.frames].mean(axis=0)
+        usable = neutral_dark >= MIN_NEUTRAL_IRIS
+        covered = 1.0 - iris_dark[found] / np.where(usable, neutral_dark, 1.0)
+        closing = np.where(usable, 0.5 * (closing + covered), closing)
+    return lid_faps(neutral_aspect * (1.0 - closing), neutral_aspect, width,
+                    neutral.fapu["IRISD0"])
 
 
 def smooth_faps(values: np.ndarray, faps: list[int], valid: np.ndarray, fps: float

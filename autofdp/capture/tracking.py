@@ -13,10 +13,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from autofdp.capture.iris_shade import iris_dark_share
 from autofdp.detect.landmarks import (
     EYE_MODEL_LANDMARKS,
     EYE_MODEL_POINTS,
     LANDMARK_COUNT,
+    LEFT_IRIS,
+    RIGHT_IRIS,
     FaceLandmarks,
     LandmarkDetector,
 )
@@ -46,6 +49,10 @@ class LandmarkTrack:
         the same camera frame; the depth is that of the mesh landmark each point stands for (the
         iris model's own depth is relative to its crop). NaN without a face; None when not
         measured (the lids are then read off the face mesh).
+    iris_dark : (f, 2) float64
+        Per frame and eye (the face's right first), the share of the iris disc that is dark
+        (:func:`autofdp.capture.iris_shade.iris_dark_share`): how much iris the lids leave
+        visible. NaN without a face; None when not measured.
     """
 
     points: np.ndarray
@@ -54,6 +61,7 @@ class LandmarkTrack:
     detections: int
     size: tuple[int, int]
     eye_points: np.ndarray | None = None
+    iris_dark: np.ndarray | None = None
 
     @property
     def n_frames(self) -> int:
@@ -111,7 +119,7 @@ def track_frames(
     ``progress(done)`` is called after every frame.
     """
     tracker = tracker or FaceTracker()
-    points, found, iris, eyes = [], [], [], []
+    points, found, iris, eyes, dark = [], [], [], [], []
     size = (0, 0)
     for k, image in enumerate(frames):
         size = (int(image.shape[1]), int(image.shape[0]))
@@ -119,9 +127,11 @@ def track_frames(
         if result:
             points.append(camera_points(result))
             eyes.append(camera_eye_points(result))
+            dark.append(iris_dark_share(image, eyes[-1], points[-1][[RIGHT_IRIS[0], LEFT_IRIS[0]]]))
         else:
             points.append(np.full((LANDMARK_COUNT, 3), np.nan))
             eyes.append(np.full((2, EYE_MODEL_POINTS, 3), np.nan))
+            dark.append(np.full(2, np.nan))
         found.append(bool(result))
         iris.append(bool(result) and result.iris_valid)
         if progress is not None:
@@ -133,4 +143,5 @@ def track_frames(
         detections=tracker.detections,
         size=size,
         eye_points=np.array(eyes, float).reshape(-1, 2, EYE_MODEL_POINTS, 3),
+        iris_dark=np.array(dark, float).reshape(-1, 2),
     )
