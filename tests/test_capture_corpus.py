@@ -3,9 +3,8 @@
 The ICT FaceKit head, labelled, plays ``fixtures/capture_clips.py``'s sides clip (one event at a
 time) at 640 x 480, its eyeballs with a drawn iris (``capture_clips.render_clip``); the capture
 must give each event on its own side and sign, the head's angles, the jaw and not the jaw
-while the head turns, the smile and the brows. The lids are below the issue's r 0.8 (an xfail
-that says why). The figures for motion no one here made (the corpus clip, three meshes) are
-``benchmarks/bench_capture.py``'s.
+while the head turns, the smile, the brows and the lids (r 0.8). The figures for motion no one
+here made (the corpus clip, three meshes) are ``benchmarks/bench_capture.py``'s.
 """
 
 from __future__ import annotations
@@ -88,10 +87,9 @@ def test_blinks_on_their_own_side(ict_sides):
     assert take.values[right, 20].max() > take.values[right, 19].max()
 
 
-@pytest.mark.xfail(strict=True, reason="lids r 0.59 / 0.68 < 0.8: the iris model follows the lid "
-                   "to about 600 of the 1024, and ICT's shut lid keeps a bright strip of its "
-                   "lower lid and films that reads half open again")
 def test_lids_correlate(ict_sides):
+    # the iris model's contour alone read 0.59 / 0.68 (a shut lid half open again); averaged
+    # with the share of the iris the lids cover (autofdp/capture/iris_shade.py) 0.85 / 0.89
     truth, take = ict_sides
     for fap in (19, 20):
         assert _r(take.values[:, fap], truth.values[:, fap]) > 0.8
