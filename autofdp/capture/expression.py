@@ -12,6 +12,9 @@ middle of its eye corners, read as a turn of an eyeball of an adult's radius.
 The lids (19-22) are read from the iris model's eye contour when the track has it
 (:func:`lid_faps`): that model runs on each eye alone, so it sees one eye close while the other
 stays open, where the face-mesh model moves both lids together and sees a tenth of a blink.
+:func:`autofdp.capture.take.eye_model_lids` averages the contour's closing with the share of the
+iris the lids cover (:mod:`autofdp.capture.iris_shade`), which sees a shut eye the contour reads
+half open.
 """
 
 from __future__ import annotations
