@@ -97,26 +97,29 @@ def test_fap_moves_its_fdp_exactly_along_table_c1():
         np.testing.assert_allclose(np.cross(table.motion, direction), 0.0, atol=1e-12)
 
 
-def test_squeeze_draws_the_whole_brow_as_one_sheet():
-    # squeeze_l_eyebrow (37) is Table C-1's motion of 4.1; the corrugator draws the middle and
-    # outer brow (4.3, 4.5) in with it (motion_fields.csv `carries`). Brow points 0.3 apart on
-    # the flat disc, regions of radius 0.2: without the carry, 4.3 and 4.5 would stay still.
+def test_squeeze_draws_the_brow_as_one_sheet():
+    # squeeze_l_eyebrow (37) is Table C-1's motion of 4.1; the corrugator draws the middle of
+    # the brow (4.3) in with it (motion_fields.csv `carries`). Brow points 0.3 apart on the
+    # flat disc, regions of radius 0.2: without the carry, 4.3 would stay still; 4.5, not
+    # carried, does.
     v, f = polar_disc()
     rig = flat_rig(v, 0)
     brow = {"4.1": 0, "4.3": 1 + 2 * 24, "4.5": 1 + 5 * 24}  # centre, ring 3 and ring 6, x > 0
     rig["fdp"] = {k: {"vertex": i, "position": v[i].tolist()} for k, i in brow.items()}
     builder = RegionBuilder(v, f, rig, barriers=False)
     regions = {k: builder.build(k, radius=0.2) for k in brow}
-    assert carried_points()[37] == ("4.3", "4.5")
+    assert carried_points()[37] == ("4.3",)
     tables = build_tables(regions, rig)
     value = 200.0
     moved = apply_tables(v, tables, rig["fapu"], {37: value})
     step = value * rig["fapu"]["ES0"] / 1024 * np.array([-1.0, 0.0, 0.0])
-    for k, i in brow.items():
-        np.testing.assert_allclose(moved[i] - v[i], step, atol=1e-12, err_msg=k)
+    for k in ("4.1", "4.3"):
+        np.testing.assert_allclose(moved[brow[k]] - v[brow[k]], step, atol=1e-12, err_msg=k)
+    assert np.allclose(moved[brow["4.5"]], v[brow["4.5"]])
     # The sheet is the regions' envelope: the union of their vertices, within (0, 1].
-    ids, w = carried_weights([regions[k] for k in brow])
-    union = np.unique(np.concatenate([regions[k].vertices for k in brow]))
+    sheet = [regions["4.1"], regions["4.3"]]
+    ids, w = carried_weights(sheet)
+    union = np.unique(np.concatenate([r.vertices for r in sheet]))
     assert ids[0] == 0 and set(ids) == set(union) and len(ids) == len(union)
     assert (w > 0).all() and (w <= 1.0).all()
     # The raises of the same points are still Table C-1's own regions, each point alone.
