@@ -193,10 +193,22 @@ def animate_to_files(mesh_path: Path, rig_path: Path, fap_path: Path, *, report:
     stream = read_stream(fap_path, unmasked=unmasked)
     mesh, rig = load_mesh_and_rig(mesh_path, rig_path, texture)
     report(f"{fap_path.name}: {stream.n_frames} frames at {stream.fps:g} fps")
+    report_lip_pairs(stream, fap_path.name, report)
     result = animate(mesh, rig, stream, progress=_counter(report, "frames"), **outputs)
     for written in result.get("paths", {}).values():
         report(f"wrote {written}")
     return result
+
+
+def report_lip_pairs(stream, name: str, report: Report) -> None:
+    """Say which lip FAPs a stream never sends and plays as their inner/outer twins."""
+    from autofdp.animate.fapstream import fill_lip_pairs
+
+    if hasattr(stream, "mask"):
+        filled = fill_lip_pairs(stream.values, stream.mask)[2]
+        if filled:
+            report(f"{name}: lip FAPs {' '.join(map(str, filled))} are never sent; they play "
+                   "as their inner/outer twins (as Xface's player does)")
 
 
 def read_stream(path: Path, unmasked: str = "hold"):

@@ -11,14 +11,16 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import profile_stream
+from conftest import needs_shared, profile_stream
 
+from autofdp.animate.animation import stream_values
 from autofdp.animate.fapfile import (
     fap_info,
     format_info,
     read_fap,
     write_fap,
 )
+from autofdp.animate.fapstream import fill_lip_pairs, lip_pairs
 from autofdp.errors import FapFormatError, OutputError
 
 SHARED = Path(__file__).resolve().parents[1].parent / "shared"
@@ -402,3 +404,41 @@ def test_stream_properties():
     stream = profile_stream({3: 200, 19: -50}, n_frames=4, fps=10)
     assert stream.n_frames == 4 and stream.duration == pytest.approx(0.4)
     assert stream.faps_used == [3, 19]
+
+
+# ----------------------------------------------------------------------------------------------
+# lip FAPs a stream never sends (VREng's files drive the outer lip only)
+
+
+def test_lip_pairs_are_table_c1s_inner_and_outer_twins():
+    assert lip_pairs() == tuple((f, f + 47) for f in range(4, 14))
+
+
+def test_a_lip_fap_never_sent_plays_as_its_twin():
+    # Only the outer lower lip (52) and the outer corners' raise (59) are sent, as VREng's
+    # surprise does: the inner ones (5, 12) take their values and mask, so the inner lip follows
+    # the outer one instead of staying while it moves (the lip tore along the mouth).
+    stream = profile_stream({52: -870.0, 59: -344.0, 3: 100.0}, n_frames=3)
+    values = stream_values(stream)
+    np.testing.assert_array_equal(values[:, 5], values[:, 52])
+    np.testing.assert_array_equal(values[:, 12], values[:, 59])
+    assert (values[:, 3] == 100.0).all() and (values[:, 4] == 0.0).all()
+    _, mask, filled = fill_lip_pairs(stream.values, stream.mask)
+    assert filled == [5, 12] and mask[:, 5].all() and mask[:, 12].all()
+    # The stream itself is left as read.
+    assert (stream.values[:, 5] == 0.0).all() and not stream.mask[:, 5].any()
+
+
+def test_a_lip_fap_sent_at_zero_is_kept():
+    # Sending the inner lip at 0 is a statement (keep it still), not a gap.
+    stream = profile_stream({52: -870.0, 5: 0.0})
+    assert stream_values(stream)[0, 5] == 0.0
+    assert fill_lip_pairs(stream.values, stream.mask)[2] == []
+
+
+@needs_shared
+def test_vreng_outer_lip_files_fill_their_inner_lip():
+    stream = read_fap(SHARED / "corpus" / "fap" / "vreng" / "surp.fap")
+    assert fill_lip_pairs(stream.values, stream.mask)[2] == list(range(4, 14))
+    stream = read_fap(SHARED / "corpus" / "fap" / "xface" / "happy-for.fap")
+    assert fill_lip_pairs(stream.values, stream.mask)[2] == []

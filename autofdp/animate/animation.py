@@ -10,6 +10,7 @@ number of image outputs (MP4, PNG frames, sheet) want it.
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import logging
 import os
 import time
@@ -19,6 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from autofdp.animate.deform import Deformer
+from autofdp.animate.fapstream import fill_lip_pairs
 from autofdp.animate.gltf import write_glb
 from autofdp.animate.objseq import frame_name, write_obj_sequence
 from autofdp.animate.sheet import choose_frames, compose_sheet, frame_label, write_sheet
@@ -39,10 +41,19 @@ SHEET_FRAMES = 12
 def stream_values(stream) -> np.ndarray:
     """Low-level values ``(f, 69) float64`` of a stream, with FAP 1/2 expanded when present.
 
+    A lip FAP the stream never transmits plays as its inner/outer twin
+    (:func:`autofdp.animate.fapstream.fill_lip_pairs`).
+
     Anything with ``values``, ``fps`` and ``frame_numbers`` is accepted; a
     :class:`autofdp.animate.fapfile.FapStream` goes through
     :func:`autofdp.animate.highlevel.expand_highlevel`.
     """
+    if hasattr(stream, "mask"):
+        values, mask, filled = fill_lip_pairs(stream.values, stream.mask)
+        if filled:
+            logger.info("lip FAPs %s not in the stream: played as their inner/outer twins'",
+                        " ".join(map(str, filled)))
+            stream = dataclasses.replace(stream, values=values, mask=mask)
     if hasattr(stream, "viseme") and hasattr(stream, "expression"):
         from autofdp.animate.highlevel import expand_highlevel
 

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import cache
 
 import numpy as np
 
@@ -95,3 +96,52 @@ def value_limit(fap: int) -> tuple[str, int]:
     """(unit, largest magnitude) of a low-level FAP's value: :data:`MAX_AU` or :data:`MAX_FAPU`."""
     unit = fap_table()[fap]["unit"]
     return (unit, MAX_AU) if unit == "AU" else (f"{unit} FAPU", MAX_FAPU)
+
+
+@cache
+def lip_pairs() -> tuple[tuple[int, int], ...]:
+    """``(inner, outer)`` FAP pairs: a lip FAP of Table C-1 and its ``_o`` twin (4/51 ... 13/60)."""
+    by_name = {row["name"]: fap for fap, row in fap_table().items()}
+    return tuple((fap, by_name[f"{name}_o"]) for name, fap in sorted(by_name.items(),
+                                                                        key=lambda kv: kv[1])
+                 if f"{name}_o" in by_name)
+
+
+def fill_lip_pairs(values: np.ndarray, mask: np.ndarray
+                   ) -> tuple[np.ndarray, np.ndarray, list[int]]:
+    """Give an inner or outer lip FAP its twin's values where the stream never transmits it.
+
+    Real files drive one contour only (VREng's anger, fear, joy, sad and surprise send the outer
+    lip 51-60 and never the inner 4-13); played as they are, the outer lip moves and the inner
+    one stays, and the lip tears apart along the mouth. Xface's player copies a pair's value
+    into the FAP not set (``FapFile::adjustFAPs``, ../shared/mpeg4/fap_table_NOTES.md); here a
+    FAP takes its twin's values only when the whole stream never transmits it, so a file that
+    sends the inner lip at 0 on purpose, or stops sending it (held), keeps what it says.
+
+    Parameters
+    ----------
+    values : (f, 69) float
+        FAP values indexed by FAP number.
+    mask : (f, 69) bool
+        True where a frame transmits a FAP.
+
+    Returns
+    -------
+    values : (f, 69) float64
+        A copy with the missing twins filled.
+    mask : (f, 69) bool
+        A copy in which a filled FAP is transmitted where its twin is.
+    filled : list of int
+        The FAPs filled, ascending.
+    """
+    values = np.array(values, dtype=np.float64)
+    mask = np.array(mask, dtype=bool)
+    sent = mask.any(axis=0)
+    filled = []
+    for inner, outer in lip_pairs():
+        for fap, twin in ((inner, outer), (outer, inner)):
+            if not sent[fap] and sent[twin]:
+                values[:, fap] = values[:, twin]
+                mask[:, fap] = mask[:, twin]
+                filled.append(fap)
+    return values, mask, sorted(filled)
