@@ -4,10 +4,12 @@ Each frame's landmarks are first brought back into the neutral head's place (the
 head pose), then into the neutral's MPEG-4 face frame (x the face's left, y up, z out of the
 face). A translational FAP is the displacement of its feature point from the neutral along Table
 C-1's direction, in the FAPU measured on the neutral: ``value = d . direction / (U0 / 1024)``.
-Which landmarks stand for each feature point, and how much of the jaw's motion a point on the
-jaw carries (taken out, since MPEG-4's lower-lip FAPs are relative to the jaw), is
-``autofdp/data/capture_landmarks.csv``. The gaze (23-26) is the iris centre's offset from the
-middle of its eye corners, read as a turn of an eyeball of an adult's radius.
+Which landmarks stand for each feature point, how much of the jaw's motion a point on the
+jaw carries (taken out, since MPEG-4's lower-lip FAPs are relative to the jaw), and which eye
+corners a brow is read against (their displacement taken out: in a head turn the fit's errors
+move a brow and the eye below it alike) is ``autofdp/data/capture_landmarks.csv``. The gaze
+(23-26) is the iris centre's offset from the middle of its eye corners, read as a turn of an
+eyeball of an adult's radius.
 
 The lids (19-22) are read from the iris model's eye contour when the track has it
 (:func:`lid_faps`): that model runs on each eye alone, so it sees one eye close while the other
@@ -61,7 +63,8 @@ EYE_MODEL_CORNERS = (0, 8)
 
 @dataclass(frozen=True)
 class Measure:
-    """How one translational FAP is read: its landmarks, Table C-1 direction, unit, jaw share."""
+    """How one translational FAP is read: its landmarks, Table C-1 direction, unit, jaw share,
+    and the eye corners a brow is read against (empty for the others)."""
 
     fap: int
     landmarks: tuple[int, ...]
@@ -69,6 +72,7 @@ class Measure:
     unit: str
     jaw: float
     unidirectional: bool
+    eye: tuple[int, ...] = ()
 
 
 @cache
@@ -86,6 +90,7 @@ def measures() -> tuple[Measure, ...]:
             unit=entry["unit"],
             jaw=float(row["jaw"]),
             unidirectional=entry["sign"] == "U",
+            eye=tuple(int(i) for i in row["eye"].split()),
         ))
     return tuple(out)
 
@@ -178,6 +183,8 @@ def expression_faps(local: np.ndarray, neutral_local: np.ndarray, fapu: dict) ->
     chin = displacement[:, list(CHIN)].mean(axis=1)
     for m in measures():
         d = displacement[:, list(m.landmarks)].mean(axis=1) - m.jaw * chin
+        if m.eye:  # a brow over its own eye (capture_landmarks.csv)
+            d = d - displacement[:, list(m.eye)].mean(axis=1)
         v = (d @ m.direction) / (fapu[m.unit + "0"] / 1024.0)
         values[:, m.fap] = np.clip(v, 0, None) if m.unidirectional else v
     for upper, lower in LID_PAIRS:
