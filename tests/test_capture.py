@@ -364,65 +364,6 @@ def test_cli_capture_csv_is_the_same_take_as_live_link_weights(tmp_path, capsys)
     assert not (tmp_path / "b.fap").exists()
 
 
-#: Focal length of the synthetic camera below, px, and its image (the face 700 px away).
-PINHOLE_FOCAL, PINHOLE_SIZE = 700.0, (640, 480)
-
-
-def _face_3d() -> np.ndarray:
-    """:func:`_face` with a face's depth: brows above the eyes, temples back, the nose out (px)."""
-    p = _face()
-    p[[300, 293]] = [[45, 30, -12], [40, 33, -8]]    # the face's left outer brow (35)
-    p[[70, 63]] = [[-45, 30, -12], [-40, 33, -8]]    # its right (36)
-    p[[336, 296]] = [[15, 32, 8], [20, 33, 6]]
-    p[[107, 66]] = [[-15, 32, 8], [-20, 33, 6]]
-    p[[127, 356, 162, 389]] = [[-70, 0, -50], [70, 0, -50], [-65, 30, -45], [65, 30, -45]]
-    p[[168, 6, 197, 195, 5, 4, 1]] = [[0, 5, 10], [0, -5, 14], [0, -15, 18], [0, -25, 22],
-                                      [0, -32, 26], [0, -40, 30], [0, -42, 29]]
-    return p
-
-
-def _pinhole_view(points: np.ndarray, rotation: np.ndarray) -> np.ndarray:
-    """Track points ``(478, 3)`` of the head ``points`` turned by ``rotation``, seen by a pinhole
-    camera of :data:`PINHOLE_FOCAL` px with the head that far away (image x, y; the depth in the
-    pixels of that plane, as MediaPipe gives it)."""
-    q = points @ rotation.T + [0.0, 0.0, -PINHOLE_FOCAL]
-    xy = np.array([0.5 * PINHOLE_SIZE[0], -0.5 * PINHOLE_SIZE[1]]) + \
-        PINHOLE_FOCAL * q[:, :2] / -q[:, 2:3]
-    return np.column_stack([xy, q[:, 2] + PINHOLE_FOCAL])
-
-
-def _turning_track() -> LandmarkTrack:
-    """A rigid head at rest, then turned 0.5 rad to its left and to its right: no expression."""
-    head = _face_3d()
-    frames = np.stack([_pinhole_view(head, r) for r in (np.eye(3), _rot(1, 0.5), _rot(1, -0.5))])
-    return LandmarkTrack(points=frames, found=np.ones(3, bool), iris_valid=np.ones(3, bool),
-                         detections=1, size=PINHOLE_SIZE)
-
-
-def test_perspective_head_fit_reads_no_brow_asymmetry_in_a_turn():
-    # a camera shows the near half of a turned head larger: the similarity fit reads the near
-    # outer brow raised and the far one lowered (35 - 36 about -37 of ENS/1024 at 0.5 rad); the
-    # pinhole fit, with the focal length the take itself gives, reads the rigid head as rigid
-    track = _turning_track()
-    options = dict(neutral_frame=0, smooth=False)
-    flat = faps_from_track(track, 25.0, CaptureOptions(**options)).stream.values
-    assert abs(flat[1, 35] - flat[1, 36]) > 20  # what the similarity reads (the failure mode)
-    take = faps_from_track(track, 25.0, CaptureOptions(**options, perspective=True))
-    v = take.stream.values
-    # a brow raise of the round trips is 100-300 ENS/1024; 3 is the fit's rounding
-    assert np.abs(v[1:, 31:37]).max() <= 3
-    assert np.degrees(take.angles[1, 1]) == pytest.approx(np.degrees(0.5), abs=0.5)
-
-
-def test_estimate_focal_from_the_take_alone():
-    from autofdp.capture.perspective import estimate_focal
-
-    track = _turning_track()
-    neutral = neutral_face(track.points, track.found, np.array([0]))
-    # the search steps by 26 % between candidates; the parabola lands within a tenth
-    assert estimate_focal(track.points, neutral, PINHOLE_SIZE) == pytest.approx(
-        PINHOLE_FOCAL, rel=0.1)
-
 
 def test_a_brow_is_read_against_its_own_eye():
     # a fit error that lifts one side of the face (brow and eye together) is not a brow raise;

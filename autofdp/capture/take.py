@@ -18,7 +18,6 @@ from autofdp.capture.expression import (
     lid_faps,
 )
 from autofdp.capture.footage import open_video
-from autofdp.capture.perspective import PinholeCamera, estimate_focal, perspective_head_pose
 from autofdp.capture.pose import HeadPose, NeutralFace, head_faps, head_pose, neutral_face
 from autofdp.capture.smoothing import MIN_CUTOFF, one_euro
 from autofdp.capture.tracking import FaceTracker, LandmarkTrack, track_frames
@@ -53,17 +52,11 @@ class CaptureOptions:
         Or this one frame, 0-based (``--neutral-frame K``); wins when set.
     smooth : bool
         One Euro filtering of the FAPs (:mod:`autofdp.capture.smoothing`).
-    perspective : bool
-        Fit the head under a pinhole camera whose focal length the take itself gives
-        (:mod:`autofdp.capture.perspective`) instead of a similarity. Off by default: on the
-        corpus round trips it reads the yaw's peak and FAP 36 better but the pitch (48) and FAP
-        35 worse (README, Capture).
     """
 
     neutral_frames: int = NEUTRAL_FRAMES
     neutral_frame: int | None = None
     smooth: bool = True
-    perspective: bool = False
 
 
 @dataclass
@@ -118,12 +111,7 @@ def faps_from_track(track: LandmarkTrack, fps: float, options: CaptureOptions = 
     found = track.found
     values = np.zeros((track.n_frames, N_COLUMNS))
     angles = np.full((track.n_frames, 3), np.nan)
-    if options.perspective:
-        focal = estimate_focal(track.points[found], neutral, track.size)
-        pose = perspective_head_pose(track.points[found], neutral,
-                                     PinholeCamera.for_image(track.size, focal))
-    else:
-        pose = head_pose(track.points[found], neutral)
+    pose = head_pose(track.points[found], neutral)
     angles[found] = head_faps(pose.rotation, neutral.frame) * AU
     local = face_coordinates(pose.to_neutral(track.points[found]), neutral)
     neutral_local = face_coordinates(neutral.points[None], neutral)[0]
