@@ -17,8 +17,9 @@ the one surface query it needs (closest points) comes in as a callable.
    nearest sample, re-fit the plane to the pairs) and kept by the smallest median mirror gap.
 2. :func:`concave_clusters`: the vertices whose surroundings are most closed (an
    ambient-occlusion term: sockets, slits, nostrils), in connected clusters.
-3. :func:`eye_pairs` and :func:`mouth_candidates`: clusters that mirror each other off the
-   plane, and clusters that cross it.
+3. :func:`eye_pairs`, then the mouth: a cluster that crosses the plane (a slit), else
+   :func:`pocket_pairs`, two clusters that mirror each other across it (a mouth open only at
+   its corners: the goat's), its corners :func:`pocket_corners`.
 4. :func:`hints_from_features`: the face frame from eyes and mouth, the nose tip the most
    protruding midline point, and the hints named by the face's own left and right.
 """
@@ -222,6 +223,62 @@ def mouth_corners(vertices: np.ndarray, cluster: Cluster, plane: Plane) -> np.nd
     return np.stack([negative, plane.mirror(negative[None])[0]])
 
 
+#: A mouth's corner pocket is a patch, not a stray vertex: at least this many vertices (the
+#: goat's two are 23 and 14; of the goat's other mirrored pairs, all but one have a side of
+#: 1-2 vertices).
+POCKET_MIN_VERTICES = 3
+
+#: Two pockets mirror each other when one's mirrored vertices come within this many eye
+#: distances of the other's: the sets overlap. Their centroids need not mirror: the occlusion
+#: threshold cuts a symmetric pair unevenly (the goat's: 23 and 14 vertices, centroids 0.18
+#: ES0 off each other's mirror images, the sets 0.036 apart; the nearest wrong pair the goat
+#: has, a corner pocket against a dent by the nostril, 0.14).
+POCKET_MIRROR_GAP = 0.1
+
+
+def pocket_pairs(vertices: np.ndarray, clusters: list[Cluster], plane: Plane, es: float,
+                 exclude: tuple[int, ...] = ()) -> list[tuple[int, int]]:
+    """Pairs ``(i, j)`` (i on the plane's negative side) of clusters that mirror each other
+    across the plane, each wholly on its side with :data:`POCKET_MIN_VERTICES` or more:
+    the corners of a mouth open only at its ends (no cluster crosses the plane there).
+
+    ``es`` is the eye distance (:data:`POCKET_MIRROR_GAP` is in it); ``exclude``: the eyes'.
+    """
+    side = [plane.signed(vertices[c.vertices]) for c in clusters]
+    negative = [k for k, s in enumerate(side) if s.max() < 0 and k not in exclude
+                and len(s) >= POCKET_MIN_VERTICES]
+    positive = [k for k, s in enumerate(side) if s.min() > 0 and k not in exclude
+                and len(s) >= POCKET_MIN_VERTICES]
+    pairs = []
+    for i in negative:
+        mirrored = cKDTree(plane.mirror(vertices[clusters[i].vertices]))
+        for j in positive:
+            gap, _ = mirrored.query(vertices[clusters[j].vertices])
+            if gap.min() < POCKET_MIRROR_GAP * es:
+                pairs.append((i, j))
+    return pairs
+
+
+def pocket_corners(vertices: np.ndarray, pockets: tuple[Cluster, Cluster], plane: Plane,
+                   layout: FaceLayout) -> np.ndarray:
+    """The mouth corners ``(2, 3)`` of a pair of corner pockets, mirrored onto each other (the
+    first on the plane's negative side).
+
+    A corner pocket is the hollow where the lips part toward the mouth's end: the slit runs
+    back along its bottom (the upper lip overhangs it) and ends at its back. Each corner is its
+    pocket's vertex farthest down and back, along ``-(up + forward)`` of ``layout`` (the
+    goat's: 0.08 and 0.09 ES0 from the corners picked by eye; the pockets' lowest vertices
+    0.19, their centroids 0.15-0.16 above the corners); the two are then averaged with each
+    other's mirror images.
+    """
+    toward = -(layout.up + layout.forward)
+    ends = [vertices[c.vertices][np.argmax(vertices[c.vertices] @ toward)] for c in pockets]
+    negative, positive = (ends[0], ends[1]) if plane.signed(ends[0][None])[0] < 0 else \
+        (ends[1], ends[0])
+    negative = 0.5 * (negative + plane.mirror(positive[None])[0])
+    return np.stack([negative, plane.mirror(negative[None])[0]])
+
+
 # ----------------------------------------------------------------------------- the hints
 
 #: The hints' names (:data:`autofdp.io.hints.HINT_NAMES`), in their order.
@@ -307,11 +364,47 @@ def _in_front(caster, points: np.ndarray, forward: np.ndarray, es: float) -> np.
     return np.where(near[:, None], point, closest)
 
 
-def geometric_hint_candidates(vertices: np.ndarray, faces: np.ndarray, normals: np.ndarray,
-                              openness: np.ndarray, caster, limit: int = 4
-                              ) -> list[dict[str, np.ndarray]]:
-    """Five-hint sets ``{name: (3,)}`` found from the shape, most likely first (at most
-    ``limit``; empty when the shape shows no face layout).
+@dataclass(frozen=True)
+class ShapeHints:
+    """Five hints the shape gives.
+
+    Attributes
+    ----------
+    points : dict of str to (3,) float
+        The hints by :data:`HINT_ORDER` name, mesh coordinates.
+    mouth : str
+        What the mouth was: ``"slit"`` (a cluster crossing the plane) or ``"pockets"`` (a
+        mirrored pair of corner pockets: the labeller keeps such a labelling only when it
+        traces a slit between them, :mod:`autofdp.label.lip_line`).
+    """
+
+    points: dict[str, np.ndarray]
+    mouth: str
+
+
+def _slit_mouths(vertices: np.ndarray, clusters: list[Cluster], plane: Plane,
+                 order: np.ndarray, eyes_at: tuple[int, int]):
+    """``(cluster id, corners (2, 3))`` of the clusters crossing the plane, in ``order``."""
+    for k in order:
+        if k in eyes_at:
+            continue
+        side = plane.signed(vertices[clusters[k].vertices])
+        if side.min() < 0 < side.max():  # a mouth crosses the plane of symmetry
+            yield k, mouth_corners(vertices, clusters[k], plane)
+
+
+def shape_hint_sets(vertices: np.ndarray, faces: np.ndarray, normals: np.ndarray,
+                    openness: np.ndarray, caster, limit: int = 4) -> list[ShapeHints]:
+    """Five-hint sets found from the shape, most likely first (at most ``limit``; empty when
+    the shape shows no face layout).
+
+    Per eye pair (:func:`eye_pairs`), the mouth is first a cluster crossing the plane, the
+    farthest from the eyes first; where none passes the gates, a pair of corner pockets
+    (:func:`pocket_pairs`), farthest first. The gates: at least 0.6 eye distances from the
+    eyes; a slit's cluster faces the way the face looks (:data:`MOUTH_FACING`: not a crease
+    under the jaw; a pocket's walls face sideways and down, the goat's 0.02 along it, so the
+    pockets must show a slit between them instead, which the labeller traces); the nose tip in
+    front of the eyes, and nearer the mouth than the eyes are.
 
     Parameters
     ----------
@@ -330,8 +423,16 @@ def geometric_hint_candidates(vertices: np.ndarray, faces: np.ndarray, normals: 
     diagonal = float(np.linalg.norm(np.ptp(vertices[used], axis=0)))
     plane = symmetry_plane(vertices, faces)
     clusters = concave_clusters(vertices, faces, openness)
-    found: list[dict[str, np.ndarray]] = []
-    for i, j in eye_pairs(clusters, plane, diagonal)[:limit]:
+    found: list[ShapeHints] = []
+    # An eye socket lies wholly on its side of the plane: a cluster reaching across it is a
+    # crease over the skull or the brow (the goat's darkest, between its horns, pairs with a
+    # socket behind its eye and gave the face a mouth on its eyes), not an eye.
+    one_sided = [not (lambda s: s.min() < 0 < s.max())(plane.signed(vertices[c.vertices]))
+                 for c in clusters]
+    sockets = [(i, j) for i, j in eye_pairs(clusters, plane, diagonal)
+               if one_sided[i] and one_sided[j]]
+    pockets_taken: set[tuple[int, int]] = set()
+    for i, j in sockets[:limit]:
         apart = float(np.linalg.norm(clusters[i].centroid - clusters[j].centroid))
         eyes = np.stack([socket_centre(vertices, clusters, k, 0.3 * apart) for k in (i, j)])
         eyes[0] = 0.5 * (eyes[0] + plane.mirror(eyes[1:])[0])  # a symmetric head's eyes
@@ -345,43 +446,91 @@ def geometric_hint_candidates(vertices: np.ndarray, faces: np.ndarray, normals: 
         away = np.argsort([-np.linalg.norm(c.centroid - middle) for c in clusters],
                           kind="stable")
         mouths = 0
-        for k in away:
-            mouth_cluster = clusters[k]
-            if k in (i, j) or mouths >= MOUTHS_PER_PAIR:
+        for k, mouth in _slit_mouths(vertices, clusters, plane, away, (i, j)):
+            if mouths >= MOUTHS_PER_PAIR:
+                break
+            points = _hints_for(vertices, normals, plane, caster, eyes, eye_normal, mouth,
+                                clusters[k].centroid, clusters[k].vertices)
+            if points is not None:
+                mouths += _add(found, ShapeHints(points, "slit"), es)
+        pockets = sorted(pocket_pairs(vertices, clusters, plane, es, (i, j)),
+                         key=lambda ab: -np.linalg.norm(clusters[ab[0]].centroid
+                                                        + clusters[ab[1]].centroid
+                                                        - 2.0 * middle))
+        for a, b in pockets if mouths == 0 else ():
+            if mouths >= MOUTHS_PER_PAIR:
+                break
+            if (a, b) in pockets_taken:
+                # A pair of pockets is a weaker sign than a slit: it gets the darkest eyes
+                # that make a face with it, not every eye pair in turn (on the goat the later
+                # ones ring its eyes, one on its brow, and the self-check does not doubt a
+                # face whose eyes are on the brow).
                 continue
-            side = plane.signed(vertices[mouth_cluster.vertices])
-            if not (side.min() < 0 < side.max()):
-                continue  # a mouth crosses the plane of symmetry
-            if np.linalg.norm(mouth_cluster.centroid - middle) < 0.6 * es:
-                continue  # the brow or the nose between or just below the eyes
-            mouth = mouth_corners(vertices, mouth_cluster, plane)
-            layout = face_layout(plane, eyes, mouth, eye_normal)
+            centres = np.stack([clusters[a].centroid, clusters[b].centroid])
+            layout = face_layout(plane, eyes, centres, eye_normal)
             if layout is None:
                 continue
-            facing = normals[mouth_cluster.vertices].mean(axis=0) @ layout.forward
-            if facing < MOUTH_FACING:
-                continue  # a crease under the jaw or behind it, not a mouth on the face
-            tip = nose_tip(vertices, plane, layout, eyes, mouth)
-            if tip is None or (tip - middle) @ layout.forward <= 0:
-                continue  # the nose sticks out in front of the eyes
-            lips = mouth.mean(axis=0)
-            if np.linalg.norm(tip - lips) >= np.linalg.norm(middle - lips):
-                continue  # the mouth is nearer the nose than the eyes (below it, or under a
-                # snout's tip); a crease far behind the snout is not the mouth
-            # On the plane (a flat nose's most protruding vertex may be beside it), then on
-            # the surface seen from in front, like the eyes.
-            on = _in_front(caster, np.vstack([eyes, plane.mirror(tip[None])[0] * 0.5
-                                              + tip * 0.5]), layout.forward, es)
-            tip = on[2]
-            right, left = (on[0], on[1]) if on[0] @ layout.left < on[1] @ layout.left \
-                else (on[1], on[0])
-            m_right, m_left = (mouth[0], mouth[1]) if mouth[0] @ layout.left < \
-                mouth[1] @ layout.left else (mouth[1], mouth[0])
-            points = np.stack([right, left, tip, m_right, m_left])
-            if not any(np.linalg.norm(np.stack(list(f.values())) - points, axis=1).max()
-                       < 0.1 * es for f in found):  # another eye pair in the same sockets
-                found.append(dict(zip(HINT_ORDER, points, strict=True)))
-            mouths += 1
+            mouth = pocket_corners(vertices, (clusters[a], clusters[b]), plane, layout)
+            points = _hints_for(vertices, normals, plane, caster, eyes, eye_normal, mouth,
+                                centres.mean(axis=0), None)
+            if points is not None:
+                mouths += _add(found, ShapeHints(points, "pockets"), es)
+                pockets_taken.add((a, b))
         if len(found) >= limit:
             break
-    return found
+    return found[:limit]
+
+
+def _add(found: list[ShapeHints], hints: ShapeHints, es: float) -> int:
+    """Append ``hints`` to ``found`` unless a set there is the same points (another eye pair
+    in the same sockets); 1 either way (a mouth tried)."""
+    points = np.stack(list(hints.points.values()))
+    if not any(np.linalg.norm(np.stack(list(f.points.values())) - points, axis=1).max()
+               < 0.1 * es for f in found):
+        found.append(hints)
+    return 1
+
+
+def _hints_for(vertices: np.ndarray, normals: np.ndarray, plane: Plane, caster,
+               eyes: np.ndarray, eye_normal: np.ndarray, mouth: np.ndarray,
+               centre: np.ndarray, facing_ids: np.ndarray | None
+               ) -> dict[str, np.ndarray] | None:
+    """The five hints of eyes ``(2, 3)`` and mouth corners ``(2, 3)``, or None where a gate
+    turns the mouth away. ``centre (3,)``: the mouth's clusters' middle, at least 0.6 eye
+    distances from the eyes'; ``facing_ids``: the vertices whose mean normal must face the
+    way the face looks (:data:`MOUTH_FACING`; None: no such gate)."""
+    es = float(np.linalg.norm(eyes[1] - eyes[0]))
+    middle = eyes.mean(axis=0)
+    lips = mouth.mean(axis=0)
+    if np.linalg.norm(centre - middle) < 0.6 * es:
+        return None  # the brow or the nose between or just below the eyes
+    layout = face_layout(plane, eyes, mouth, eye_normal)
+    if layout is None:
+        return None
+    if facing_ids is not None and normals[facing_ids].mean(axis=0) @ layout.forward \
+            < MOUTH_FACING:
+        return None  # a crease under the jaw or behind it, not a mouth on the face
+    tip = nose_tip(vertices, plane, layout, eyes, mouth)
+    if tip is None or (tip - middle) @ layout.forward <= 0:
+        return None  # the nose sticks out in front of the eyes
+    if np.linalg.norm(tip - lips) >= np.linalg.norm(middle - lips):
+        return None  # the mouth is nearer the nose than the eyes (below it, or under a
+        # snout's tip); a crease far behind the snout is not the mouth
+    # On the plane (a flat nose's most protruding vertex may be beside it), then on the
+    # surface seen from in front, like the eyes.
+    on = _in_front(caster, np.vstack([eyes, plane.mirror(tip[None])[0] * 0.5 + tip * 0.5]),
+                   layout.forward, es)
+    tip = on[2]
+    right, left = (on[0], on[1]) if on[0] @ layout.left < on[1] @ layout.left \
+        else (on[1], on[0])
+    m_right, m_left = (mouth[0], mouth[1]) if mouth[0] @ layout.left < \
+        mouth[1] @ layout.left else (mouth[1], mouth[0])
+    return dict(zip(HINT_ORDER, np.stack([right, left, tip, m_right, m_left]), strict=True))
+
+
+def geometric_hint_candidates(vertices: np.ndarray, faces: np.ndarray, normals: np.ndarray,
+                              openness: np.ndarray, caster, limit: int = 4
+                              ) -> list[dict[str, np.ndarray]]:
+    """The points of :func:`shape_hint_sets` (``{name: (3,)}`` each), most likely first."""
+    return [s.points for s in shape_hint_sets(vertices, faces, normals, openness, caster,
+                                              limit)]

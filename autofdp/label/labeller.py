@@ -43,7 +43,7 @@ from autofdp.label.frontal import (
     frontalise,
     landmark_frame,
 )
-from autofdp.label.geometry_hints import geometric_hint_candidates
+from autofdp.label.geometry_hints import shape_hint_sets
 from autofdp.label.head_points import GEOMETRY_CONFIDENCE, head_points
 from autofdp.label.lip_line import lip_fdps, trace_lip_line
 from autofdp.label.mouth import surfaces_behind_lips, tongue_points
@@ -207,17 +207,22 @@ def _label_from_geometry(mesh: FaceMesh, detector: LandmarkDetector, options: La
     surface = mesh.surface
     openness = ambient_occlusion(mesh.vertices, surface.faces)
     caster = SurfaceCaster(mesh.vertices, surface.faces)
-    candidates = geometric_hint_candidates(mesh.vertices, surface.faces,
-                                           vertex_normals(mesh.vertices, surface.faces),
-                                           openness, caster)
+    candidates = shape_hint_sets(mesh.vertices, surface.faces,
+                                 vertex_normals(mesh.vertices, surface.faces), openness, caster)
     stage("geometry_hints", f"{len(candidates)} sets of five points found from the shape")
-    for k, hints in enumerate(candidates):
+    for k, found in enumerate(candidates):
         try:
             rig = _label_with_hints(mesh, detector, replace(
-                options, hints=hints, hint_source="the shape (geometry_hints)"), stage,
+                options, hints=found.points, hint_source="the shape (geometry_hints)"), stage,
                 from_shape=True)
         except (MeshError, HintError) as error:
             stage("geometry_hints", f"shape's points {k + 1}: {error}")
+            continue
+        if found.mouth == "pockets" and not _lips_traced(rig):
+            # Two mirrored pockets are a mouth only with a slit between them (else a pair of
+            # dents anywhere, e.g. under the jaw, would do).
+            stage("geometry_hints", f"shape's points {k + 1}: no slit between the mouth's "
+                                    "corner pockets")
             continue
         doubts = rig["labelling"]["doubts"]
         stage("geometry_hints", f"shape's points {k + 1}: {len(doubts)} doubts" + "".join(
@@ -229,6 +234,12 @@ def _label_from_geometry(mesh: FaceMesh, detector: LandmarkDetector, options: La
                 "check them in `autofdp review`")
             return rig
     return None
+
+
+def _lips_traced(rig: dict) -> bool:
+    """Whether the rig's lips were traced along a slit (:func:`_lips_on_the_slit`)."""
+    return all(rig["fdp"].get(fdp, {}).get("method") == "template+lip_line"
+               for fdp in ("8.1", "8.2", "2.2", "2.3"))
 
 
 def median_confidence(rig: dict) -> float:

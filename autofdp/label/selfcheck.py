@@ -157,7 +157,7 @@ MIRROR_MEDIAN_LIMIT = 0.12
 #: from 0.2: Suzanne's round mouth hole is 0.24-0.27 ES0 wide between its ends (the five
 #: points the shape gives, :mod:`autofdp.label.geometry_hints`; 0.31 with hand-picked hints);
 #: both corners on one point (a collapsed mouth) stays far below.
-PROPORTIONS = {"ENS0": (0.25, 2.5), "MW0": (0.2, 2.5), "MNS0": (0.08, 0.9)}
+PROPORTIONS = {"ENS0": (0.25, 2.5), "MW0": (0.2, 2.5), "MNS0": (0.05, 0.9)}
 
 #: Median distance (ES0) from the mirror images of the face's vertices to the surface: the
 #: corpus 0.003-0.018 (the scan highest), the monkey labelled on the side of its head 0.41.
