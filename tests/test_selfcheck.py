@@ -265,25 +265,32 @@ def test_suzanne_labels_from_its_shape_and_from_hints(tmp_path, capsys):
     assert {"10.1", "10.2"} <= set(rig["fdp"])  # its ears
 
 
-@needs_shared
-def test_goat_with_hints_writes_a_rig(tmp_path):
-    """The corpus's goat: no face found automatically (exit 2); with five hints (picked by eye on
-    a render of the file) it labels without doubt (exit 0; it was 4 before the lips were traced
-    along its slit): the eyes, brows and nose on their features, the lips along the mouth (the
-    overview and close renders looked at), in a face's order."""
+#: The goat's five points picked by eye on a render of the file (mesh coordinates).
+GOAT_HINTS = {"right_eye": [-0.62534, 3.08657, -2.13173], "left_eye": [-0.88827, 3.2095, 3.28978],
+              "nose_tip": [-5.15724, 0.15222, 0.57586],
+              "right_mouth_corner": [-3.25285, -1.40765, -0.69604],
+              "left_mouth_corner": [-3.1873, -1.41546, 1.89257]}
+
+
+def _goat():
     from conftest import MESHES
 
     goat = MESHES / "goathead" / "goathead.obj"
     if not goat.is_file():
         pytest.skip(f"{goat} is not available")
+    return goat
+
+
+@needs_shared
+def test_goat_with_hints_writes_a_rig(tmp_path):
+    """The corpus's goat with five hints (picked by eye on a render of the file) labels without
+    doubt (exit 0; it was 4 before the lips were traced along its slit): the eyes, brows and
+    nose on their features, the lips along the mouth (the overview and close renders looked
+    at), in a face's order."""
+    goat = _goat()
     hints = tmp_path / "h.json"
-    hints.write_text(json.dumps({
-        "right_eye": [-0.62534, 3.08657, -2.13173], "left_eye": [-0.88827, 3.2095, 3.28978],
-        "nose_tip": [-5.15724, 0.15222, 0.57586],
-        "right_mouth_corner": [-3.25285, -1.40765, -0.69604],
-        "left_mouth_corner": [-3.1873, -1.41546, 1.89257]}))
+    hints.write_text(json.dumps(GOAT_HINTS))
     out = tmp_path / "goat.rig.json"
-    assert main(["label", str(goat), "-o", str(out), "--no-regions", "-q"]) == 2
     assert main(["label", str(goat), "-o", str(out), "--hint", str(hints), "--no-regions",
                  "-q"]) == 0
     rig = json.loads(out.read_text())
@@ -297,3 +304,52 @@ def test_goat_with_hints_writes_a_rig(tmp_path):
     corners = 0.5 * (p["8.3"] + p["8.4"])
     assert np.linalg.norm(p["8.1"] - corners) < np.linalg.norm(p["8.3"] - p["8.4"])
     assert p["3.7"][0] > p["3.11"][0] > 0 > p["3.8"][0] > p["3.12"][0]
+
+
+@needs_shared
+def test_goat_labels_from_its_shape(tmp_path, capsys):
+    """The goat labels automatically, plainly and with --auto-orient (exit 0, no doubt; it
+    was exit 2: its mouth shows as two corner pockets, no cluster crosses the plane): the
+    mouth from the mirrored pockets, its lips traced along the slit between them (the
+    overview and close renders of the snout and eyes looked at)."""
+    goat = _goat()
+    hand = {name: np.asarray(p) for name, p in GOAT_HINTS.items()}
+    es = np.linalg.norm(hand["left_eye"] - hand["right_eye"])
+    rigs = {}
+    for flags in ((), ("--auto-orient",)):
+        out = tmp_path / f"goat{len(flags)}.rig.json"
+        status = main(["label", str(goat), "-o", str(out), "--no-regions", "-q", *flags])
+        assert status == 0, (flags, capsys.readouterr().err)
+        rigs[flags] = rig = json.loads(out.read_text())
+        assert rig["labelling"]["doubts"] == []
+        assert any("the shape gives" in n for n in rig["labelling"]["notes"])
+    rig = rigs[()]
+    at = {fdp: np.asarray(e["position"]) for fdp, e in rig["fdp"].items()}
+    # The corners at the pockets' bottom-back ends, within two of the goat's vertex spacings
+    # (0.08 eye distances each) of the corners picked by eye (measured 0.07 and 0.09).
+    assert np.linalg.norm(at["8.4"] - hand["right_mouth_corner"]) < 0.15 * es
+    assert np.linalg.norm(at["8.3"] - hand["left_mouth_corner"]) < 0.15 * es
+    # The eyes in their sockets: the middle of the sockets' rings against a click on the
+    # eyeball (measured 0.14 and 0.15).
+    assert np.linalg.norm(at["3.6"] - hand["right_eye"]) < 0.25 * es
+    assert np.linalg.norm(at["3.5"] - hand["left_eye"]) < 0.25 * es
+    assert rig["fdp"]["8.1"]["method"] == "template+lip_line"
+    p = selfcheck.face_points(rig)
+    # The lips' middles between the corners' pockets, on the midline, in a face's order.
+    for fdp in ("8.1", "2.2", "2.3", "8.2"):
+        assert p["8.4"][0] < p[fdp][0] < p["8.3"][0] and abs(p[fdp][0]) < 0.05, fdp
+    assert p["4.3"][1] > p["3.5"][1] > p["9.3"][1] > p["9.15"][1] > p["8.1"][1] > p["8.2"][1]
+    # On the slit: within 0.1 eye distances of the lips traced from the corners picked by
+    # eye (measured 0.03-0.07; the traced lines share the slit, not their corners).
+    hints = tmp_path / "h.json"
+    hints.write_text(json.dumps(GOAT_HINTS))
+    out = tmp_path / "hinted.rig.json"
+    assert main(["label", str(goat), "-o", str(out), "--hint", str(hints), "--no-regions",
+                 "-q"]) == 0
+    hinted = json.loads(out.read_text())["fdp"]
+    for fdp in ("8.1", "8.2", "2.2", "2.3"):
+        gap = np.linalg.norm(at[fdp] - hinted[fdp]["position"]) / es
+        assert gap < 0.1, (fdp, gap)
+    # With --auto-orient, the same points.
+    turned = rigs[("--auto-orient",)]["fdp"]
+    assert max(np.linalg.norm(at[f] - turned[f]["position"]) for f in at) < 1e-3 * es
