@@ -147,3 +147,49 @@ def test_no_face_on_a_plain_sphere():
                                          ambient_occlusion(placed, faces),
                                          SurfaceCaster(placed, faces))
     assert found == []
+
+
+def _cluster(points):
+    points = np.asarray(points, float)
+    return points, gh.Cluster(np.arange(len(points)), points.mean(axis=0), 0.5)
+
+
+def test_pocket_pairs_mirror_unevenly_cut_pockets_and_nothing_else():
+    """Two pockets cut unevenly by the threshold (one's mirror image overlaps the other, the
+    centroids do not mirror) pair; a lone dent, a one-vertex speck and a cluster crossing the
+    plane do not."""
+    plane = gh.Plane(np.array([1.0, 0.0, 0.0]), 0.0)
+    grid = np.array([[x, y, 0.0] for x in (0.2, 0.25, 0.3) for y in (0.0, 0.05, 0.1)])
+    right = grid * [-1, 1, 1]  # the full pocket on the face's right
+    left = grid[grid[:, 1] < 0.08]  # its mirror, missing its top row
+    lone = grid + [0.0, 1.0, 0.0]  # no mirror partner
+    speck = np.array([[-0.2, 1.0, 0.0]])  # mirrors `lone` but is one vertex
+    crossing = np.array([[x, -0.5, 0.0] for x in (-0.1, 0.0, 0.1)])
+    parts = [right, left, lone, speck, crossing]
+    vertices = np.vstack(parts)
+    starts = np.cumsum([0] + [len(p) for p in parts])
+    clusters = [gh.Cluster(np.arange(a, b), vertices[a:b].mean(axis=0), 0.5)
+                for a, b in zip(starts[:-1], starts[1:], strict=True)]
+    assert gh.pocket_pairs(vertices, clusters, plane, es=1.0) == [(0, 1)]
+    assert gh.pocket_pairs(vertices, clusters, plane, es=1.0, exclude=(1,)) == []
+
+
+def test_pocket_corners_are_the_pockets_bottom_back_ends_mirrored():
+    """A pocket's corner is its vertex farthest down and back (the slit's end under the
+    upper lip); the two corners mirror each other across the plane."""
+    plane = gh.Plane(np.array([1.0, 0.0, 0.0]), 0.0)
+    layout = gh.FaceLayout(up=np.array([0.0, 1.0, 0.0]), forward=np.array([0.0, 0.0, 1.0]),
+                           left=np.array([1.0, 0.0, 0.0]))
+    # A triangular pocket on the side of a snout: its bottom runs forward from the corner.
+    pocket = np.array([[0.30, -0.50, 0.40], [0.28, -0.52, 0.60], [0.32, -0.30, 0.38],
+                       [0.30, -0.40, 0.50]])
+    right, a = _cluster(pocket * [-1, 1, 1])
+    left, b = _cluster(pocket[[0, 2, 3]] + [0.01, 0.0, 0.0])  # cut unevenly, a little off
+    vertices = np.vstack([right, left])
+    b = gh.Cluster(b.vertices + len(right), b.centroid, b.darkness)
+    corners = gh.pocket_corners(vertices, (b, a), plane, layout)
+    assert corners[0, 0] < 0 < corners[1, 0]
+    assert corners[0, 0] == pytest.approx(-corners[1, 0])
+    # The right pocket's bottom-back vertex (-0.30, -0.50, 0.40), averaged with the left's
+    # (0.31, -0.50, 0.40) mirrored; not the lowest vertex (-0.28, -0.52, 0.60), in front.
+    assert corners[0] == pytest.approx([-0.305, -0.50, 0.40])

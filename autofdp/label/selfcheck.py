@@ -156,7 +156,9 @@ MIRROR_MEDIAN_LIMIT = 0.12
 #: large); the side-of-head labelling has MNS0 1.05 (its "mouth" far below its "nose"). MW0
 #: from 0.2: Suzanne's round mouth hole is 0.24-0.27 ES0 wide between its ends (the five
 #: points the shape gives, :mod:`autofdp.label.geometry_hints`; 0.31 with hand-picked hints);
-#: both corners on one point (a collapsed mouth) stays far below.
+#: both corners on one point (a collapsed mouth) stays far below. MNS0 from 0.05: on a snout the
+#: nose's bottom sits just above the lips in the face frame, which tilts along the snout (the
+#: goat: 0.090 with hand-picked hints, 0.079 from its shape's five points).
 PROPORTIONS = {"ENS0": (0.25, 2.5), "MW0": (0.2, 2.5), "MNS0": (0.05, 0.9)}
 
 #: Median distance (ES0) from the mirror images of the face's vertices to the surface: the
