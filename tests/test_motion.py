@@ -164,6 +164,29 @@ def test_the_top_lids_close_the_eye(name):
         assert abs(y[2] - y[1]) < 0.2 * gap, (name, top, (y[2] - y[1]) / gap)
 
 
+@pytest.mark.parametrize("name", ["ict", "makehuman"])
+def test_a_raised_brow_leaves_the_lid_margin(name):
+    # The brow drags the lid's fold with it, not its margin (the levator's, FAPs 19-22): a brow
+    # raised through the margin opened the eye (ICT: 3.1 rose by 0.28 of the middle brow's
+    # raise). Along the whole top lid cut, each brow FAP moves the margin by less than 2 % of
+    # the brow's own raise; the skin between them moves (the fold goes with the brow).
+    mesh, rig, deformer = rigged(name)
+    fdp = rig["fdp"]
+    regions = rig["regions"]
+    for fap, brow, lid in ((31, "4.1", "3.1"), (33, "4.3", "3.1"), (35, "4.5", "3.1"),
+                           (32, "4.2", "3.2"), (34, "4.4", "3.2"), (36, "4.6", "3.2")):
+        motion = np.linalg.norm(_move(deformer, fap, 300), axis=1)
+        raise_ = motion[fdp[brow]["vertex"]]
+        assert raise_ > 0
+        assert motion[fdp[lid]["vertex"]] < 0.02 * raise_, (name, fap, lid)
+        if brow not in ("4.3", "4.4"):  # the middle brow stands over the lid's midpoint
+            continue
+        between = 0.5 * (mesh.vertices[fdp[brow]["vertex"]] + mesh.vertices[fdp[lid]["vertex"]])
+        nearest = np.argmin(np.linalg.norm(mesh.vertices[regions[brow]["vertices"]] - between,
+                                           axis=1))
+        assert motion[regions[brow]["vertices"][nearest]] > 0.1 * raise_, (name, fap)
+
+
 def test_ict_eyeball_shells_lashes_and_lower_teeth_are_carried():
     mesh, rig, deformer = rigged("ict")
     labels = connected_parts(mesh.faces, len(mesh.vertices))

@@ -108,6 +108,10 @@ JOIN_REACH = {"MW0": 0.04, "ES0": 0.02}
 #: vertices just beside a lip or eye corner are still told apart; the skin further out is shared.
 CORNER_EXTENSION = {"MW0": 0.06, "ES0": 0.05}
 
+#: A brow's region fades to 0 at the eyelid cut over this distance (ES0): about the lid's
+#: height from its margin to its fold, 8-10 mm over an ES0 of 63 mm.
+BROW_MARGIN_FADE = 0.15
+
 #: Between the corners, an upper FDP's weight fades to 0 over this distance (in the barrier's
 #: unit) below the lower lip (lid) line, and a lower FDP's above the upper line (see
 #: ``RegionBuilder._guard``).
@@ -551,12 +555,27 @@ class RegionBuilder:
                     factor *= barrier.upper_factor[at]
                 else:
                     factor *= barrier.lower_factor[at]
+                if fdp_id.startswith("4.") and barrier.name.endswith("eyelids"):
+                    factor *= self._margin_fade(barrier)[at]
         side = fdp_points().get(fdp_id, {}).get("side", "C")
         if side in ("L", "R"):
             x = self.face_coords[vertex_ids, 0] * (1.0 if side == "L" else -1.0)
             band = MIDLINE_BAND * self.fapu["ES0"]
             factor *= smoothstep((x + band) / band)
         return factor
+
+    def _margin_fade(self, barrier: Barrier) -> np.ndarray:
+        """``(n,)`` 0 on an eyelid's cut line, rising smoothly to 1 at :data:`BROW_MARGIN_FADE`.
+
+        A brow drags the skin of the lid's fold with it, not the lid's margin: the margin is
+        the levator's (FAPs 19-22), and a brow raised through it would open the eye.
+        """
+        cache = self.__dict__.setdefault("_margin_fades", {})
+        if barrier.name not in cache:
+            fade = BROW_MARGIN_FADE * self.fapu["ES0"]
+            d = self.solver.distance(np.asarray(barrier.path, np.int64), max_distance=fade)
+            cache[barrier.name] = smoothstep(np.nan_to_num(d, posinf=fade) / fade)
+        return cache[barrier.name]
 
     def build(self, fdp_id: str, radius: float | None = None) -> Region:
         """Grow one FDP's region.
