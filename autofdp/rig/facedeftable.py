@@ -196,6 +196,9 @@ def build_tables(regions: Mapping, rig: Mapping, *, exclude: Collection[int] = (
         for fap, region, weights in zip(group, group_regions, blend_group(group_regions),
                                         strict=True):
             out[fap] = build_table(fap, region.vertices, weights, frame, normals)
+    # A FAP that carries other points moves its sheet whole, in place of its share of the group
+    # (the brows' squeezes share theirs only with the other side's cheek puff, whose region
+    # never reaches a brow).
     for fap, carried in carried_points().items():
         if fap in out:
             sheet = [regions[translation_faps()[fap][0]]] + [regions[c] for c in carried
