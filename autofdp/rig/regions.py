@@ -289,6 +289,7 @@ class RegionBuilder:
         self.fapu = {k: float(v) for k, v in rig["fapu"].items()}
         self.face_coords = self.frame.to_face(self.vertices)
         self.barriers: list[Barrier] = []
+        self._margin_fades: dict[tuple[str, bytes], np.ndarray] = {}
         #: Barriers that could not be made, by name: why (``animation_data`` copies them into
         #: the rig's ``animation_notes``).
         self.notes: dict[str, str] = {}
@@ -570,12 +571,13 @@ class RegionBuilder:
         A brow drags the skin of the lid's fold with it, not the lid's margin: the margin is
         the levator's (FAPs 19-22), and a brow raised through it would open the eye.
         """
-        cache = self.__dict__.setdefault("_margin_fades", {})
-        if barrier.name not in cache:
+        path = np.asarray(barrier.path, np.int64)
+        key = (barrier.name, path.tobytes())  # a cut traced again is a new cut
+        if key not in self._margin_fades:
             fade = BROW_MARGIN_FADE * self.fapu["ES0"]
-            d = self.solver.distance(np.asarray(barrier.path, np.int64), max_distance=fade)
-            cache[barrier.name] = smoothstep(np.nan_to_num(d, posinf=fade) / fade)
-        return cache[barrier.name]
+            d = self.solver.distance(path, max_distance=fade)
+            self._margin_fades[key] = smoothstep(np.nan_to_num(d, posinf=fade) / fade)
+        return self._margin_fades[key]
 
     def build(self, fdp_id: str, radius: float | None = None) -> Region:
         """Grow one FDP's region.
