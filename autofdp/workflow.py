@@ -207,8 +207,8 @@ def report_lip_pairs(stream, name: str, report: Report) -> None:
     if hasattr(stream, "mask"):
         filled = fill_lip_pairs(stream.values, stream.mask)[2]
         if filled:
-            report(f"{name}: lip FAPs {' '.join(map(str, filled))} are never sent; they play "
-                   "as their inner/outer twins (as Xface's player does)")
+            report(f"{name}: lip FAPs {' '.join(map(str, filled))} are never sent; their "
+                   "inner/outer twins' values stand for them (as Xface's player does)")
 
 
 def read_stream(path: Path, unmasked: str = "hold"):
@@ -280,6 +280,7 @@ def convert_file(source: Path, output: Path, *, unmasked: str = "hold",
         values = stream_values(stream)
         take = values_to_take(values, stream.frame_numbers, stream.fps)
         report(f"{source.name}: {stream.n_frames} frames at {stream.fps:g} fps")
+        report_lip_pairs(stream, source.name, report)
         with StagedOutputs() as staged:
             write_live_link(take, staged.path(output))
     report(f"wrote {output}")

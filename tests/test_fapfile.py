@@ -442,3 +442,21 @@ def test_vreng_outer_lip_files_fill_their_inner_lip():
     assert fill_lip_pairs(stream.values, stream.mask)[2] == list(range(4, 14))
     stream = read_fap(SHARED / "corpus" / "fap" / "xface" / "happy-for.fap")
     assert fill_lip_pairs(stream.values, stream.mask)[2] == []
+
+
+def test_convert_says_which_lip_faps_stand_in(tmp_path, capsys):
+    # An outer-lip-only file (as VREng writes them): `convert` to ARKit weights reads the inner
+    # lip from the outer one and says so in one line; a file with both contours says nothing.
+    from autofdp.cli import main
+
+    outer = tmp_path / "outer.fap"
+    write_fap(profile_stream({52: -500.0, 59: -200.0}, n_frames=3), outer)
+    assert main(["convert", str(outer), "-o", str(tmp_path / "outer.csv")]) == 0
+    err = capsys.readouterr()
+    lines = [line for line in (err.out + err.err).splitlines() if "never sent" in line]
+    assert len(lines) == 1 and "lip FAPs 5 12 " in lines[0]
+    both = tmp_path / "both.fap"
+    write_fap(profile_stream({52: -500.0, 5: -500.0}, n_frames=3), both)
+    assert main(["convert", str(both), "-o", str(tmp_path / "both.csv")]) == 0
+    err = capsys.readouterr()
+    assert "never sent" not in err.out + err.err
