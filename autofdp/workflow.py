@@ -386,7 +386,9 @@ def run_demo(out: Path, report: Report = _quiet) -> dict[str, Path]:
     written = {"rig": out / "face.rig.json"}
     # Everything is made in a staging folder beside ``out`` and moved in when all succeeded.
     with staged_dir(out) as stage:
-        rig = label_to_files(DEFAULT_FACE, stage / "face.rig.json", report=report)
+        # The labeller names what it writes; the user is told where it will be, not the stage.
+        rig = label_to_files(DEFAULT_FACE, stage / "face.rig.json",
+                             report=lambda line: report(line.replace(str(stage), str(out))))
         mesh = load_mesh(DEFAULT_FACE)
         clips = {
             "expressions": expression_sequence(DEMO_EXPRESSIONS, fps=25.0, seconds=2.0),

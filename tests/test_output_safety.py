@@ -180,6 +180,18 @@ def test_demo_into_a_folder_that_cannot_be_written(capsys):
     assert code == 2 and len(lines) == 1 and "/proc" in lines[0], lines
 
 
+def test_demo_names_the_files_where_they_end_up(tmp_path, capsys):
+    # The demo is made in a staging folder and moved into -o at the end: what it prints names
+    # the files in -o, not in the stage, which is gone by then.
+    out = tmp_path / "demo_out"
+    assert main(["demo", "-o", str(out)]) == 0
+    printed = capsys.readouterr()
+    lines = [line for line in (printed.out + printed.err).splitlines() if "wrote" in line]
+    assert any(str(out / "face.rig.json") in line for line in lines), lines
+    assert not [line for line in lines if ".tmp" in line], lines
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]
+
+
 def test_two_runs_that_succeed_replace_outputs_whole(work):
     # A second run onto the same outputs replaces them (the usual re-render), all of them.
     args = _animate(work, "-o", str(work / "v.mp4"), "--size", "64x48")
