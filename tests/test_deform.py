@@ -153,6 +153,28 @@ def test_eyeball_rotation_after_translations(deformer: Deformer, sphere: np.ndar
     np.testing.assert_allclose(moved[eye], (translated[eye] - centre) @ r.T + centre, atol=ATOL)
 
 
+@pytest.mark.parametrize("keep, moving", [(49, 6), (25, 31)])
+def test_a_head_or_eye_of_one_rotation_still_turns_the_translated_face(sphere, keep,
+                                                                      moving) -> None:
+    # A rig whose head (or eyeball) has only one of its rotations (hand-edited, another tool's)
+    # still turns what the tables moved: played in the product like the jaw, the turn would
+    # add to the neutral and a stretched corner (a raised brow) would not turn with the head
+    # (the eye). Each translation is across its rotation's axis, so the turn changes it.
+    rig = synthetic_rig(sphere)
+    for fap in ((48, 50) if keep == 49 else (23,)):
+        del rig["rotations"][str(fap)]
+    deformer = Deformer(sphere, rig)
+    entry = rig["rotations"][str(keep)]
+    ids = np.asarray(entry["vertices"])
+    angle = 0.3
+    moved = deformer.deform_frame(values_with(**{f"f{moving}": 300.0, f"f{keep}": angle / 1e-5}))
+    translated = deformer.deform_frame(values_with(**{f"f{moving}": 300.0}))
+    r = rotation_matrices(np.asarray(entry["axis"], float), np.array([angle]))[0]
+    centre = np.asarray(entry["center"], float)
+    np.testing.assert_allclose(moved[ids], (translated[ids] - centre) @ r.T + centre,
+                               atol=ATOL)
+
+
 def test_rotate_per_vertex_matches_matrices() -> None:
     rng = np.random.default_rng(1)
     pts = rng.normal(size=(2, 50, 3)).astype(np.float32)

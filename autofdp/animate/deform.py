@@ -88,6 +88,9 @@ ROTATION_ORDER = (3, 25, 23, 26, 24, 50, 48, 49)
 
 #: FAPs that move the whole head (exported as a node rotation in the GLB).
 HEAD_FAPS = (48, 49, 50)
+#: The rigid bodies that carry what the tables moved (the head, the eyeballs): their joints
+#: turn after the product even when the rig gives them a single rotation.
+CARRYING_FAPS = HEAD_FAPS + (23, 24, 25, 26)
 
 #: Weights within this of 1 count as rigid (one matrix per frame). Treating a weight of
 #: ``1 - 1e-6`` as 1 moves a point by at most ``1e-6 * angle * radius``: a float32 rounding.
@@ -429,8 +432,8 @@ def linear_rotations(joints: list[Joint], neutral: np.ndarray
     translations' (a lip raised on an open jaw goes up the face, not up the turned jaw: a
     second-order difference, ``(R - I) t``), the same for the rigid part and the band, so the
     two meet without a seam. A frame turning further than :data:`SERIES_LIMIT` plays the band
-    per vertex instead (:meth:`Deformer._turn_bands`). Joints of several rotations (an
-    eyeball's, the head's) compose and stay turned after the product.
+    per vertex instead (:meth:`Deformer._turn_bands`). Joints of several rotations, and the head's
+    and the eyeballs' even with one (:data:`CARRYING_FAPS`), stay turned after the product.
 
     Returns
     -------
@@ -449,7 +452,7 @@ def linear_rotations(joints: list[Joint], neutral: np.ndarray
     signs = np.where(powers % 2 == 1, (-1.0) ** ((powers - 1) // 2), (-1.0) ** (powers // 2 + 1))
     factorials = np.cumprod(powers).astype(np.float64)
     for joint in joints:
-        if len(joint.rotations) != 1:
+        if len(joint.rotations) != 1 or set(joint.faps) & set(CARRYING_FAPS):
             turned.append(joint)
             continue
         rot = joint.rotations[0]
