@@ -49,7 +49,33 @@ def test_picker_refuses_a_layout_that_is_no_face_and_asks_again():
     for p in ANCHORS[:4]:
         picker.add(p)
     message = picker.add(ANCHORS[3])  # the left mouth corner clicked on the right one
-    assert "same point" in message and "again" in message
+    assert "right_mouth_corner" in message and "LEFT mouth corner" in message
+    assert picker.next_name == "left_mouth_corner"
+
+
+def test_picker_refuses_a_click_on_a_placed_hint_at_once():
+    # The nose clicked on the right eye: refused there, not five clicks later, where only the
+    # fifth click would be taken back and the nose could never be mended.
+    picker = HintPicker()
+    picker.add(ANCHORS[0])
+    picker.add(ANCHORS[1])
+    message = picker.add(ANCHORS[0] + 1e-6)
+    assert "right_eye" in message and picker.next_name == "nose_tip"
+    for p in ANCHORS[2:]:
+        picker.add(p)
+    assert picker.done
+
+
+def test_picker_says_u_mends_an_earlier_click():
+    # Mouth corners level with the eyes: the fifth click is taken back, and the line says that
+    # u takes back the earlier ones (the right corner may be the wrong one).
+    picker = HintPicker()
+    eyes_line = [ANCHORS[0], ANCHORS[1], ANCHORS[2]]
+    for p in eyes_line:
+        picker.add(p)
+    picker.add(ANCHORS[0] + 0.3 * (ANCHORS[1] - ANCHORS[0]))
+    message = picker.add(ANCHORS[0] + 0.7 * (ANCHORS[1] - ANCHORS[0]))
+    assert "in line with the eyes" in message and "u to take back" in message
     assert picker.next_name == "left_mouth_corner"
 
 
@@ -108,7 +134,7 @@ SESSION = textwrap.dedent('''
     anchors = template_anchors(template_face())
     xy = w.project(anchors)
     w.click_pixel(*xy[0])
-    w.click_pixel(*xy[0])  # a mistake ...
+    w.click_pixel(*xy[2])  # a mistake (the nose clicked for the left eye) ...
     w.undo()               # ... taken back
     for x, y in xy[1:]:
         w.click_pixel(x, y)

@@ -26,6 +26,11 @@ PROMPTS = {
 }
 
 
+#: Two hints closer than this share of the eyes' distance are one place (as
+#: :func:`autofdp.io.hints.check_hint_layout` has it); before the second eye, only the same point.
+SAME_PLACE = 0.05
+
+
 class HintPicker:
     """The hints clicked so far, in order; undo; the hint file once all five are in.
 
@@ -58,20 +63,31 @@ class HintPicker:
     def add(self, point: np.ndarray) -> str:
         """Place the next hint at the surface ``point (3,)``; returns the line to show.
 
-        When the fifth is placed, the five are checked (:func:`check_hint_layout`): a layout
-        that cannot be a face (two clicks on one place, the mouth level with the eyes) undoes
-        the last click and says why.
+        A click on a hint already placed (closer than :data:`SAME_PLACE` of the eyes' distance)
+        is refused at once, so a later click cannot be asked to mend it. When the fifth is
+        placed, the five are checked (:func:`check_hint_layout`): a layout that cannot be a
+        face (the mouth level with the eyes) undoes the last click and says why, and that ``u``
+        takes back the earlier ones.
         """
         name = self.next_name
         if name is None:
             return self.prompt()
-        self.points[name] = np.asarray(point, float).reshape(3)
+        point = np.asarray(point, float).reshape(3)
+        if self.points:
+            placed = np.stack(list(self.points.values()))
+            eyes = list(self.points.values())[:2]
+            scale = float(np.linalg.norm(eyes[1] - eyes[0])) if len(eyes) == 2 else 0.0
+            gap = np.linalg.norm(placed - point, axis=1)
+            if gap.min() <= SAME_PLACE * scale:
+                other = list(self.points)[int(np.argmin(gap))]
+                return f"that is where {other} is; click {PROMPTS[name]}"
+        self.points[name] = point
         if self.done:
             try:
                 check_hint_layout(self.points, "the clicked hints")
             except HintError as exc:
                 del self.points[name]
-                return f"{exc}; click {PROMPTS[name]} again"
+                return f"{exc}; click {PROMPTS[name]} again, or u to take back an earlier one"
         return self.prompt()
 
     def undo(self) -> str:
