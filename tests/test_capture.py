@@ -279,9 +279,12 @@ def test_cli_capture_writes_a_fap_file_that_fap_info_reads(tmp_path, capsys):
     assert "FAPs:" in capsys.readouterr().out
 
 
-def test_cli_capture_neutral_frame_option(tmp_path):
+def test_cli_capture_neutral_frame_option(tmp_path, capsys):
+    # the neutral is the one frame asked for (0-based), and the capture says so
     out = tmp_path / "k.fap"
-    assert main(["capture", str(VIDEO), "-o", str(out), "--neutral-frame", "3", "-q"]) == 0
+    assert main(["capture", str(VIDEO), "-o", str(out), "--neutral-frame", "3"]) == 0
+    printed = capsys.readouterr()
+    assert "neutral: frames 3-3" in printed.out + printed.err
     assert read_fap(out).n_frames > 0
 
 

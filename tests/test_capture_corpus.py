@@ -89,7 +89,8 @@ def test_blinks_on_their_own_side(ict_sides):
 
 def test_lids_correlate(ict_sides):
     # the iris model's contour alone read 0.59 / 0.68 (a shut lid half open again); averaged
-    # with the share of the iris the lids cover (autofdp/capture/iris_shade.py) 0.85 / 0.89
+    # with the share of the iris the lids cover (autofdp/capture/iris_shade.py) 0.92 / 0.94
+    # on the current rig
     truth, take = ict_sides
     for fap in (19, 20):
         assert _r(take.values[:, fap], truth.values[:, fap]) > 0.8

@@ -21,7 +21,7 @@ IRIS_RADIUS_EYE_WIDTH = 0.2
 #: and sclera are near that level, an iris well below it (a brown iris reflects a third to a
 #: half of what skin does). Chosen once from that, not fitted to a clip.
 DARK_SHARE = 0.6
-#: The bright level: this percentile of a box one eye-width wide and tall around the eye
+#: The bright level: this percentile of a box 1.2 eye-widths wide and one tall around the eye
 #: (skin, sclera), per frame, so the cue does not follow the lighting or the exposure.
 BRIGHT_PERCENTILE = 90
 #: The disc is sampled on a grid of this step (in iris radii): about 200 pixels.
@@ -72,7 +72,6 @@ def iris_dark_share(image: np.ndarray, eye_points: np.ndarray, iris_centres: np.
         centre = np.array([iris_centres[eye, 0], -iris_centres[eye, 1]])
         xy = np.rint(centre + IRIS_RADIUS_EYE_WIDTH * width * DISC).astype(int)
         cols, rows = np.clip(xy[:, 0], 0, w - 1), np.clip(xy[:, 1], 0, h - 1)
-        values = image[rows, cols].astype(np.float32) @ np.array([0.299, 0.587, 0.114],
-                                                                 np.float32)
+        values = grey(image[rows, cols])
         out[eye] = float((values < DARK_SHARE * bright).mean())
     return out

@@ -30,7 +30,8 @@ from autofdp.fapu import AU
 LID_MIN_CUTOFF = 4.0
 #: The jaw's, Hz: the corpus' jaw moves with speech (several openings a second), and at 1.5 Hz the
 #: filter's lag took 0.04-0.05 off its correlation in the round trips (ICT 0.92 at 4 Hz, 0.88 at
-#: 1.5); the chin's landmark jitters little against a jaw travel of hundreds of MNS/1024.
+#: 1.5, when chosen); the chin's landmark jitters little against a jaw travel of hundreds of
+#: MNS/1024.
 JAW_MIN_CUTOFF = 4.0
 #: The least share of an eye's iris disc that must be dark on the neutral for the iris cue to
 #: be read (an open eye shows 0.3-0.6 of it; below this the eyes are shut at rest or the

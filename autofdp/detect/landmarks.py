@@ -267,7 +267,7 @@ class FaceLandmarks:
         Why the detection failed; empty when it succeeded.
     eye_contours : (2, 71, 2) float64
         The iris model's 71 eye-contour and brow points per eye (face's right eye first), image
-        pixels; kept for diagnostics, not merged into the mesh.
+        pixels; not merged into the mesh (capture reads the lids from them).
     """
 
     xy: np.ndarray
