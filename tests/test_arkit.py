@@ -373,9 +373,14 @@ def test_animation_glb_targets_are_sparse_and_exact(sphere):
     values = np.zeros((3, 69))
     values[:, 3] = [0, 300, 600]
     args = (mesh, deformer, values, np.arange(3), 25.0)
-    _, a = _targets(build_glb(*args))
-    _, b = _targets(build_glb(*args, sparse=False))
+    gltf_a, a = _targets(build_glb(*args))
+    gltf_b, b = _targets(build_glb(*args, sparse=False))
     assert len(a) == len(b) > 0
+    # the jaw moves part of the sphere: its targets are stored sparse, and dense when asked
+    for gltf, sparse in ((gltf_a, True), (gltf_b, False)):
+        (primitive,) = gltf.meshes[0].primitives
+        assert all((gltf.accessors[t["POSITION"]].sparse is not None) == sparse
+                   for t in primitive.targets)
     for x, y in zip(a, b, strict=True):
         np.testing.assert_array_equal(x["POSITION"], y["POSITION"])
 

@@ -48,11 +48,9 @@ def stream_values(stream) -> np.ndarray:
     :class:`autofdp.animate.fapfile.FapStream` goes through
     :func:`autofdp.animate.highlevel.expand_highlevel`.
     """
-    if hasattr(stream, "mask"):
+    if hasattr(stream, "mask") and dataclasses.is_dataclass(stream):
         values, mask, filled = fill_lip_pairs(stream.values, stream.mask)
-        if filled:
-            logger.info("lip FAPs %s not in the stream: played as their inner/outer twins'",
-                        " ".join(map(str, filled)))
+        if filled:  # the workflow says which (workflow.report_lip_pairs)
             stream = dataclasses.replace(stream, values=values, mask=mask)
     if hasattr(stream, "viseme") and hasattr(stream, "expression"):
         from autofdp.animate.highlevel import expand_highlevel

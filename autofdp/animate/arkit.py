@@ -51,9 +51,8 @@ OCULUS_NAMES = (
     "viseme_SS", "viseme_nn", "viseme_RR", "viseme_aa", "viseme_E", "viseme_I", "viseme_O",
     "viseme_U",
 )
-#: The eyeball FAPs (yaw l/r, pitch l/r) and the head's (pitch, yaw, roll).
+#: The eyeball FAPs (yaw l/r, pitch l/r).
 EYE_FAPS = (23, 24, 25, 26)
-HEAD_FAPS = (48, 49, 50)
 
 #: Relative weight of the ridge of :func:`faps_to_weights` (see the module docstring): small
 #: enough that a weight of a shape sent alone comes back within 1e-4 of itself.
@@ -129,6 +128,8 @@ def load_shapes() -> tuple[Shape, ...]:
     visemes = load_profiles(kind="viseme")
     shapes = []
     for row in csv.DictReader(io.StringIO("\n".join(lines))):
+        if row["set"] not in ("arkit", "oculus"):
+            raise TableError(f"{row['name']}: set must be arkit or oculus, got {row['set']!r}")
         mpeg4 = int(row["mpeg4"]) if row["mpeg4"].strip() else 0
         if row["set"] == "oculus":
             if row["faps"].strip():

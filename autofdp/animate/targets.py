@@ -97,11 +97,11 @@ def build_targets(neutral: np.ndarray, rig, sets: tuple[str, ...] = DEFAULT_SETS
         morphs = build_morphs(deformer, np.zeros((1, 69)), np.arange(deformer.n))
         names += morphs.names
         parts.append(np.stack(morphs.targets).astype(np.float32))
-    empty = [name for name, d in zip(names, np.concatenate(parts), strict=True) if not np.any(d)]
+    deltas = np.concatenate(parts)
+    empty = [name for name, d in zip(names, deltas, strict=True) if not np.any(d)]
     if empty:
         logger.info("targets that move nothing on this rig: %s", ", ".join(empty))
-    return Targets(names, np.concatenate(parts) if parts else np.zeros((0,) + neutral.shape,
-                                                                          np.float32))
+    return Targets(names, deltas)
 
 
 def write_obj_targets(folder: str | os.PathLike[str], mesh, neutral: np.ndarray,
