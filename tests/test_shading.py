@@ -35,8 +35,9 @@ def test_occlusion_dark_in_a_pit_light_on_the_flat():
     v = np.asarray(mesh.vertices)
     occlusion = ambient_occlusion(v, np.asarray(mesh.faces))
     r = np.hypot(v[:, 0], v[:, 1])
-    # the pit's floor sees the sky only through its mouth; the flat far from it sees all of it
-    assert occlusion[r < 0.05].mean() < 0.7
+    # the pit's floor sees the sky only through its mouth (0.04 measured: a tenth of the sky at
+    # most); the flat far from it sees all of it
+    assert occlusion[r < 0.05].mean() < 0.2
     assert occlusion[r > 0.7].min() > 0.95
     assert ((occlusion >= 0) & (occlusion <= 1)).all()
 
@@ -84,7 +85,8 @@ def test_other_looks_only_when_the_plain_one_fails(monkeypatch):
         return {"fdp": {"2.1": {"confidence": 0.6}}, "labelling": {"doubts": doubts, "notes": []}}
 
     monkeypatch.setattr(labeller, "_label_styled", fake)
-    monkeypatch.setattr(labeller, "style_colors", lambda style, v, f: np.ones((len(v), 3)))
+    monkeypatch.setattr(labeller, "style_colors",
+                        lambda style, v, f, occlusion: np.ones((len(v), 3)))
     rig = labeller.label_mesh(mesh)
     assert tried == [False, True, True]
     assert rig["labelling"]["doubts"] == [] and STYLES[1] in rig["labelling"]["notes"][0]

@@ -10,7 +10,8 @@ labeller runs its hints path with them and keeps a labelling only when the self-
 doubt of it.
 
 Everything here is a pure function over arrays (vertices, triangles, a per-vertex openness);
-the one surface query it needs (closest points) comes in as a callable.
+the surface queries it needs (rays, closest points) come in as a caster object
+(:class:`autofdp.render.raycast.SurfaceCaster`).
 
 1. :func:`symmetry_plane`: candidate planes through the centroid square to the principal axes
    and the file's axes, each refined by a mirrored-ICP (reflect the samples, match each to its
@@ -26,16 +27,12 @@ the one surface query it needs (closest points) comes in as a callable.
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 from scipy.spatial import cKDTree
 
 from autofdp.geometry.components import connected_parts
-
-#: ``closest(points (k, 3)) -> (k, 3)`` surface points (e.g. ``SurfaceCaster.closest``'s first).
-Closest = Callable[[np.ndarray], np.ndarray]
 
 
 @dataclass(frozen=True)

@@ -167,8 +167,12 @@ def label_mesh(mesh: FaceMesh, options: LabelOptions | None = None) -> dict:
     # when the detector does not find the face or the self-check doubts the labelling, so a
     # face the detector is sure of is labelled as it always was.
     best, best_rank, failure = None, None, None
+    occlusion = None  # cast once, for every look and the shape's hints
     for style in (None, *STYLES):
-        colors = None if style is None else style_colors(style, mesh.vertices, surface.faces)
+        if style is not None and occlusion is None:
+            occlusion = ambient_occlusion(mesh.vertices, surface.faces)
+        colors = None if style is None else style_colors(style, mesh.vertices, surface.faces,
+                                                         occlusion)
         try:
             rig = _label_styled(mesh, detector, options, stage, colors)
         except MeshError as error:  # the surface was checked above: the face was not found
@@ -190,7 +194,7 @@ def label_mesh(mesh: FaceMesh, options: LabelOptions | None = None) -> dict:
             break
     if best is None or best_rank[0]:
         # No look gave a labelling without doubt: let the shape find the five hints.
-        found = _label_from_geometry(mesh, detector, options, stage)
+        found = _label_from_geometry(mesh, detector, options, stage, occlusion)
         if found is not None:
             return found
     if best is None:
@@ -199,13 +203,15 @@ def label_mesh(mesh: FaceMesh, options: LabelOptions | None = None) -> dict:
 
 
 def _label_from_geometry(mesh: FaceMesh, detector: LandmarkDetector, options: LabelOptions,
-                         stage: _Stage) -> dict | None:
+                         stage: _Stage, openness: np.ndarray | None = None) -> dict | None:
     """The first labelling without doubt from hints the shape gives
-    (:mod:`autofdp.label.geometry_hints`), or None when there is none."""
+    (:mod:`autofdp.label.geometry_hints`), or None when there is none; ``openness`` the
+    mesh's :func:`autofdp.render.shading.ambient_occlusion` when already cast."""
     from dataclasses import replace
 
     surface = mesh.surface
-    openness = ambient_occlusion(mesh.vertices, surface.faces)
+    if openness is None:
+        openness = ambient_occlusion(mesh.vertices, surface.faces)
     caster = SurfaceCaster(mesh.vertices, surface.faces)
     candidates = shape_hint_sets(mesh.vertices, surface.faces,
                                  vertex_normals(mesh.vertices, surface.faces), openness, caster)

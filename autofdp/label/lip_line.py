@@ -25,10 +25,10 @@ from autofdp.render.raycast import SurfaceCaster
 #: Samples along each half of the line (corner to midline).
 HALF_SAMPLES = 8
 
-#: The probe across the mouth: half its width, its rays' count, how far above the surface the
-#: rays start (ES0). 0.2 ES0 covers a snout's lips (the goat's open corner is 0.1 ES0 tall)
-#: and a human's (the upper lip 0.15 ES0) without reaching the nose's tip from the slit.
-PROBE_HALF_WIDTH, PROBE_RAYS, PROBE_LIFT = 0.1, 41, 0.15
+#: The probe across the mouth: half its width (ES0) and its rays' count. 0.2 ES0 covers a
+#: snout's lips (the goat's open corner is 0.1 ES0 tall) and a human's (the upper lip 0.15 ES0)
+#: without reaching the nose's tip from the slit.
+PROBE_HALF_WIDTH, PROBE_RAYS = 0.1, 41
 
 #: A probe whose deepest point is less than this below the hull (ES0) found no slit: its
 #: sample stays where it was.
@@ -202,8 +202,9 @@ def trace_lip_line(caster: SurfaceCaster, right_corner: np.ndarray, left_corner:
         ("iu", lambda p: p.inner[0]), ("il", lambda p: p.inner[1]),
         ("ou", lambda p: p.outer[0]), ("ol", lambda p: p.outer[1]))}
     line = 0.5 * (edges["iu"] + edges["il"])
+    outline = _cast_at(caster, centre, directions, across, offsets, es)[~found]
     for name in edges:  # where no slit was found, the lips meet on the sweep's outline
-        edges[name][~found] = _cast_at(caster, centre, directions, across, offsets, es)[~found]
+        edges[name][~found] = outline
     line[~found] = edges["iu"][~found]
     return LipLine(line, edges["iu"], edges["il"], edges["ou"], edges["ol"], depth)
 

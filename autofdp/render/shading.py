@@ -23,7 +23,7 @@ from autofdp.render.renderer import SKIN_RGBA
 #: The looks :func:`style_colors` makes, tried in this order by the labeller when the detector
 #: is unsure of the plain look: ``"occlusion"`` (skin darkened where the surroundings are
 #: closed), ``"occlusion_curvature"`` (and darkened in creases), ``"grey_occlusion"`` (grey,
-#: the occlusion squared: the strongest contrast).
+#: the occlusion to the power 1.5: the strongest contrast).
 STYLES = ("occlusion", "occlusion_curvature", "grey_occlusion")
 
 #: Rays per vertex of the occlusion term: 48 gives it steps of 2 % (the look needs no more).
@@ -85,8 +85,12 @@ def bending(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
     return np.clip(-concave / scale, -1.0, 1.0)
 
 
-def style_colors(style: str, vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+def style_colors(style: str, vertices: np.ndarray, faces: np.ndarray,
+                 occlusion: np.ndarray | None = None) -> np.ndarray:
     """Per-vertex colours ``(n, 3)`` in [0, 1] of one of :data:`STYLES` (file order).
+
+    ``occlusion (n,)``: :func:`ambient_occlusion` of the mesh when already computed (the
+    labeller tries every style and the shape's hints on one mesh).
 
     Raises
     ------
@@ -96,7 +100,9 @@ def style_colors(style: str, vertices: np.ndarray, faces: np.ndarray) -> np.ndar
     if style not in STYLES:
         raise ValueError(f"style must be one of {STYLES}, not {style!r}")
     skin = np.asarray(SKIN_RGBA[:3])
-    occlusion = ambient_occlusion(vertices, faces)[:, None]
+    if occlusion is None:
+        occlusion = ambient_occlusion(vertices, faces)
+    occlusion = np.asarray(occlusion, float)[:, None]
     if style == "occlusion":
         return skin * (0.25 + 0.75 * occlusion)
     if style == "occlusion_curvature":
