@@ -243,3 +243,30 @@ def test_ict_thrust_moves_the_eyeball_as_one_and_dilate_widens_the_pupil():
     assert (np.abs(outward[front & (rho > 0.55 * irisd0)]) < 1e-6 * es0).all()
     assert not np.isin(np.flatnonzero(np.linalg.norm(widened, axis=1) > 0), ball,
                        invert=True).any()
+
+
+@pytest.mark.parametrize("name", ["ict", "makehuman"])
+def test_the_jaw_reaches_back_past_its_hinge_to_the_condyles(name):
+    # The mandible's ramus goes on behind the axis the jaw opens about, up to the condyles
+    # before the ears: the jaw's weight fades out there, not at the hinge. Faded out at the
+    # hinge, MakeHuman's coarse throat took the whole fade in one half-ES0 edge under the chin,
+    # a still vertex beside moving ones at every thrust and shift.
+    from autofdp.rig.rotations import HINGE_BEFORE_EARS
+
+    mesh, rig, _ = rigged(name)
+    jaw = rig["rotations"]["3"]
+    frame = FaceFrame.from_dict(rig["frame"])
+    es0 = rig["fapu"]["ES0"]
+    hinge = frame.to_face(np.asarray(jaw["center"], float)[None])[0]
+    weight = np.zeros(len(mesh.vertices))
+    weight[jaw["vertices"]] = jaw["weights"]
+    face = frame.to_face(mesh.vertices.astype(float))
+    corner = face[rig["fdp"]["2.13"]["vertex"]]
+    behind = hinge[2] - face[:, 2]
+    # Over the ramus: between the jaw corner's height and the hinge's, just behind the hinge.
+    ramus = (face[:, 1] > corner[1]) & (face[:, 1] < hinge[1])
+    near = ramus & (behind > 0.05 * es0) & (behind < 0.5 * HINGE_BEFORE_EARS * es0)
+    far = behind > 1.2 * HINGE_BEFORE_EARS * es0
+    assert near.any()
+    assert np.median(weight[near]) > 0.05, name
+    assert weight[far].max() == 0.0, name

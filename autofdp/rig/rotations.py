@@ -375,7 +375,11 @@ def jaw_rotation(builder: RegionBuilder, rig: Mapping, labels: np.ndarray,
     # A half on the plane, fading to 1 below it and 0 above it over JAW_BLEND each way: the
     # cheeks beside the mouth stretch between the jaws.
     w = smoothstep((signed + JAW_BLEND * es0) / (2.0 * JAW_BLEND * es0))
-    w *= smoothstep(rel[:, 1] / (JAW_BLEND * es0))  # the jaw is in front of its hinge
+    # The jaw is in front of the condyles: its ramus reaches back from the hinge to them, before
+    # the ears. Fading out at the hinge itself put the whole fade in one edge of a coarse neck
+    # (MakeHuman's, under the chin), a still vertex beside moving ones.
+    behind = HINGE_BEFORE_EARS * es0
+    w *= smoothstep((rel[:, 1] + behind) / (behind + JAW_BLEND * es0))
     # Around the mouth: the lower lip turns, the upper stays, the corners stretch between.
     for barrier in builder.barriers:
         if barrier.name == "lips":
