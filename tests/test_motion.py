@@ -270,3 +270,37 @@ def test_the_jaw_reaches_back_past_its_hinge_to_the_condyles(name):
     assert near.any()
     assert np.median(weight[near]) > 0.05, name
     assert weight[far].max() == 0.0, name
+
+
+def test_ict_lash_strips_bend_smoothly_as_the_lid_closes():
+    # Each lash vertex used to copy one skin vertex's motion: at the eye's corners one lash's
+    # skin is on the closing top lid and the next's on the still bottom lid, and at a full
+    # blink the strips folded into spikes (|Laplacian| of the motion up to 0.43 of the strip's
+    # largest motion). Averaged along each strip they bend as one piece (0.07 measured on the
+    # lashes, 0.03 on the film; a strip bent smoothly round its lid's arc stays below 0.15).
+    mesh, rig, deformer = rigged("ict")
+    labels = connected_parts(mesh.faces, len(mesh.vertices))
+    motion = _move(deformer, 19, 1024)
+    n = len(mesh.vertices)
+    edges = np.concatenate([mesh.faces[:, [0, 1]], mesh.faces[:, [1, 2]], mesh.faces[:, [2, 0]]])
+    edges = np.unique(np.sort(edges, axis=1), axis=0)
+    mean = np.zeros((n, 3))
+    count = np.zeros(n)
+    for a, b in ((edges[:, 0], edges[:, 1]), (edges[:, 1], edges[:, 0])):
+        np.add.at(mean, a, motion[b])
+        np.add.at(count, a, 1)
+    laplacian = np.linalg.norm(motion - mean / np.maximum(count, 1)[:, None], axis=1)
+    skin = labels[rig["fdp"]["3.1"]["vertex"]]
+    eye = np.asarray(rig["fdp"]["3.5"]["position"], float)
+    near = np.linalg.norm(mesh.vertices - eye, axis=1) < 0.4 * rig["fapu"]["ES0"]
+    lid = np.linalg.norm(motion[rig["fdp"]["3.1"]["vertex"]])
+    # The strips and films that move with the lid (100-400 vertices: not the eyeballs, nor
+    # the 24-vertex piece in the inner corner, too coarse for a Laplacian to show a fold).
+    strips = [p for p in np.unique(labels[near]) if p != skin and
+              100 <= (labels == p).sum() < 400 and
+              np.linalg.norm(motion[labels == p], axis=1).max() > 0.1 * lid]
+    assert strips
+    for part in strips:
+        own = labels == part
+        size = np.linalg.norm(motion[own], axis=1).max()
+        assert laplacian[own].max() < 0.15 * size, part

@@ -10,6 +10,7 @@ import json
 from collections.abc import Callable, Mapping
 
 import numpy as np
+import scipy.sparse as sp
 
 from autofdp.rig import facedeftable, rotations
 from autofdp.rig.falloff import DEFAULT_FALLOFF
@@ -114,29 +115,82 @@ def _mouth_parts(builder: RegionBuilder, labels: np.ndarray, skin: int) -> np.nd
     return np.flatnonzero(inside)
 
 
+#: Rounds of averaging over each attached part's own edges (:func:`part_follow_matrix`).
+PART_SMOOTHING = 8
+
+
+def part_follow_matrix(parts: np.ndarray, skin: np.ndarray, faces: np.ndarray,
+                       n_vertices: int) -> sp.csr_matrix:
+    """How each attached part vertex follows the skin: ``(a, n)``, rows summing to 1.
+
+    Each vertex starts on its own skin vertex (:func:`attached_parts`), then takes the mean
+    of its and its neighbours' shares, over the part's own edges, :data:`PART_SMOOTHING`
+    times. The skin under a part is not smooth where two features meet: at an eye's corners
+    the nearest skin vertex of one lash is on the closing top lid, that of the next on the
+    still bottom lid, and copied one to one the lash strip folded into spikes at every blink.
+    Averaged along the part, the strip bends as one piece from the lid to the corner.
+
+    Parameters
+    ----------
+    parts : (a,) int
+        Part vertex ids, file order.
+    skin : (a,) int
+        The skin vertex each starts on.
+    faces : (m, 3) int
+        Triangles, file order (the part's edges are read from them).
+    n_vertices : int
+
+    Returns
+    -------
+    csr_matrix, (a, n) float64
+    """
+    a = len(parts)
+    start = sp.csr_matrix((np.ones(a), (np.arange(a), skin)), shape=(a, n_vertices))
+    if a == 0:
+        return start
+    local = np.full(n_vertices, -1, np.int64)
+    local[parts] = np.arange(a)
+    edges = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
+    edges = local[edges]
+    edges = edges[(edges >= 0).all(axis=1)]
+    adjacency = sp.coo_matrix((np.ones(len(edges)), (edges[:, 0], edges[:, 1])), shape=(a, a))
+    adjacency = ((adjacency + adjacency.T + sp.identity(a)) > 0).astype(np.float64).tocsr()
+    step = sp.diags(1.0 / np.asarray(adjacency.sum(axis=1)).ravel()) @ adjacency
+    follow = start
+    for _ in range(PART_SMOOTHING):
+        follow = (step @ follow).tocsr()
+    return follow
+
+
 def carry_attached_parts(tables: Mapping[int, facedeftable.FaceDefTable], rots: dict,
-                         parts: np.ndarray, skin: np.ndarray) -> None:
-    """Give each attached part vertex its skin vertex's rows (in place)."""
+                         parts: np.ndarray, follow: sp.csr_matrix) -> None:
+    """Give each attached part vertex the skin's rows it follows, averaged (in place).
+
+    ``follow`` is :func:`part_follow_matrix`'s: a part vertex's motion factors (tables) and
+    lid weights (rotations) are the mean of its skin vertices' by those shares.
+    """
     if len(parts) == 0:
         return
+    n = follow.shape[1]
     for table in tables.values():
-        row = np.full(int(max(table.vertices.max(), skin.max())) + 1, -1)
-        row[table.vertices] = np.arange(len(table.vertices))
-        found = row[skin]
-        take = found >= 0
+        rows = np.repeat(table.vertices, 3)
+        columns = np.tile(np.arange(3), len(table.vertices))
+        full = sp.csr_matrix((np.asarray(table.motion, float).ravel(), (rows, columns)),
+                             shape=(n, 3))
+        motion = np.asarray((follow @ full).todense())
+        take = np.abs(motion).sum(axis=1) > 0
         table.vertices = np.concatenate([table.vertices, parts[take]])
-        table.motion = np.concatenate([table.motion, table.motion[found[take]]])
+        table.motion = np.concatenate([table.motion, motion[take]])
     for key, entry in rots.items():
         if key == "notes" or entry.get("kind") not in ("lid",):
             continue
         ids = np.asarray(entry["vertices"], np.int64)
-        row = np.full(int(max(ids.max(), skin.max())) + 1, -1)
-        row[ids] = np.arange(len(ids))
-        found = row[skin]
-        take = found >= 0
+        full = np.zeros(n)
+        full[ids] = np.asarray(entry["weights"], float)
+        weights = follow @ full
+        take = weights > 0
         entry["vertices"] = np.concatenate([ids, parts[take]])
-        entry["weights"] = np.concatenate([np.asarray(entry["weights"], float),
-                                           np.asarray(entry["weights"], float)[found[take]]])
+        entry["weights"] = np.concatenate([np.asarray(entry["weights"], float), weights[take]])
 
 
 #: The FAPs that move the whole lower jaw, when it turns about a hinge: thrust and shift.
@@ -312,9 +366,11 @@ def carry_parts(builder: RegionBuilder, rots: Mapping):
     rotations); the function it returns applies them to freshly built tables or rotations.
     """
     parts, skin = attached_parts(builder, rots)
+    follow = part_follow_matrix(parts, skin, np.asarray(builder.solver.faces, np.int64),
+                                len(builder.vertices))
 
     def carry(tables: Mapping | None, fresh_rotations: Mapping | None) -> None:
-        carry_attached_parts(tables or {}, fresh_rotations or {}, parts, skin)
+        carry_attached_parts(tables or {}, fresh_rotations or {}, parts, follow)
 
     return carry
 
