@@ -1,6 +1,6 @@
 """Capture: speed at 640x480 and the round trips against known FAPs (the issue's acceptance).
 
-    python benchmarks/bench_capture.py [--meshes ict makehuman lee_perry_smith] [--out DIR]
+    python benchmarks/bench_capture.py [--meshes ict makehuman ...] [--out DIR [--reuse]]
 
 For each mesh: label it, render ``fixtures/capture_clips.py``'s clips as autofdp's own animate
 does (640x480, 25 frames/s; ``render_clip``: an untextured mesh's eyeballs get a drawn iris, as a
@@ -8,7 +8,9 @@ camera would see one), capture them, and print per FAP the Pearson r against the
 that made the video, the peak head yaw in degrees against the truth, and the largest jaw reading
 while the head turns. ``corpus`` is motion no one here made (Xface, VREng); ``sides`` the
 project's own one-event-at-a-time clip. Speed: decoding, tracking and FAPs of the 640x480 corpus
-video, frames/s, best of 2 (the machine's other load is printed with it).
+video, frames/s, best of 2 (the machine's other load is printed with it). ``--reuse`` takes the
+rigs and videos already in ``--out`` (same meshes and clips) instead of labelling and rendering
+again: the capture is still run on every video.
 """
 
 from __future__ import annotations
@@ -48,11 +50,15 @@ def correlations(captured, truth) -> dict[int, float]:
     return out
 
 
-def render(mesh_path: Path, rig_path: Path, stream, out: Path) -> Path:
+def render(mesh_path: Path, rig_path: Path, stream, out: Path, reuse: bool = False) -> Path:
+    """Render ``stream`` to ``out`` (and its FAPs beside it); with ``reuse``, an ``out`` that is
+    there already is kept."""
     import capture_clips
 
     from autofdp.animate.fapfile import write_fap
 
+    if reuse and out.exists():
+        return out
     write_fap(stream, out.with_suffix(".fap"))
     return capture_clips.render_clip(mesh_path, rig_path, stream, out)
 
@@ -71,18 +77,19 @@ def speed(video: Path) -> float:
     return best
 
 
-def round_trip(name: str, work: Path) -> dict:
+def round_trip(name: str, work: Path, reuse: bool = False) -> dict:
     import capture_clips
 
     from autofdp.capture.take import capture_video
     from autofdp.workflow import label_to_files
 
     rig = work / f"{name}.rig.json"
-    label_to_files(MESHES[name], rig, overview=False)
+    if not (reuse and rig.exists()):
+        label_to_files(MESHES[name], rig, overview=False)
     figures = {}
     for clip, stream in (("corpus", capture_clips.corpus_stream(SHARED / "fap")),
                          ("sides", capture_clips.sides_stream())):
-        video = render(MESHES[name], rig, stream, work / f"{name}_{clip}.mp4")
+        video = render(MESHES[name], rig, stream, work / f"{name}_{clip}.mp4", reuse)
         take = capture_video(video)
         r = correlations(take.stream, stream)
         figures[f"{name}_{clip}_r"] = r
@@ -119,13 +126,17 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--meshes", nargs="+", default=["ict", "makehuman", "lee_perry_smith"])
     parser.add_argument("--out", type=Path, help="keep the videos here")
+    parser.add_argument("--reuse", action="store_true",
+                        help="take the rigs and videos already in --out")
     args = parser.parse_args(argv)
+    if args.reuse and args.out is None:
+        parser.error("--reuse needs --out")
     print(f"load average before: {os.getloadavg()}")
     with tempfile.TemporaryDirectory() as tmp:
         work = args.out or Path(tmp)
         work.mkdir(parents=True, exist_ok=True)
         for name in args.meshes:
-            figures = round_trip(name, work)
+            figures = round_trip(name, work, args.reuse)
             for key, value in figures.items():
                 if isinstance(value, dict):
                     print(key, " ".join(f"{g}: " + ",".join(

@@ -11,7 +11,12 @@ import numpy as np
 import pytest
 
 from autofdp.animate.fapfile import read_fap
-from autofdp.capture.expression import expression_faps, face_coordinates
+from autofdp.capture.expression import (
+    TURN_DEAD_ZONE,
+    expression_faps,
+    face_coordinates,
+    turn_balanced,
+)
 from autofdp.capture.pose import RIGID_LANDMARKS, head_faps, neutral_face, similarity
 from autofdp.capture.smoothing import one_euro
 from autofdp.capture.take import CaptureOptions, faps_from_track
@@ -386,3 +391,50 @@ def test_a_brow_is_read_against_its_own_eye():
         # within a tenth of the raise
         assert abs(v[1, fap]) < 0.1 * raise_alone
         assert v[2, fap] == pytest.approx(raise_alone, rel=0.1)
+
+
+def _turning_brows(n: int = 200):
+    """A take's yaw (rad) and outer brows 35/36: both sides raised alike, slowly, under a head
+    turning +-30 degrees at another pace, plus a view bias that lifts the near side."""
+    t = np.arange(n)
+    yaw = np.radians(30.0) * np.sin(2 * np.pi * t / 80)
+    brows = 100.0 * np.sin(2 * np.pi * t / 57)
+    values = np.zeros((n, 69))
+    values[:, 35] = values[:, 36] = brows
+    return yaw, values
+
+
+def test_turn_balanced_takes_out_the_side_difference_that_follows_the_yaw():
+    yaw, truth = _turning_brows()
+    read = truth.copy()
+    bias = -2.5 * np.degrees(yaw)  # the far side (the left when yaw > 0) reads low
+    read[:, 35] += 0.5 * bias
+    read[:, 36] -= 0.5 * bias
+    out = turn_balanced(read, yaw)
+    # what the yaw added is gone to within what the dead zone leaves of it (the bias is linear
+    # in the whole yaw, the fit in the yaw beyond 5 degrees): a tenth of it
+    assert np.abs(out[:, 35] - truth[:, 35]).max() < 0.1 * np.abs(bias).max()
+    assert np.abs(out[:, 36] - truth[:, 36]).max() < 0.1 * np.abs(bias).max()
+    np.testing.assert_allclose(out[:, 35] + out[:, 36], read[:, 35] + read[:, 36])
+    others = [f for f in range(69) if f not in (35, 36)]
+    np.testing.assert_array_equal(out[:, others], read[:, others])
+
+
+def test_turn_balanced_keeps_a_frontal_take_and_a_one_sided_brow():
+    yaw, values = _turning_brows()
+    values[:, 35] += np.where(np.abs(yaw) < TURN_DEAD_ZONE, 80.0, 0.0)  # left brow, facing
+    frontal = np.clip(yaw, -TURN_DEAD_ZONE, TURN_DEAD_ZONE)
+    np.testing.assert_array_equal(turn_balanced(values, frontal), values)
+    out = turn_balanced(values, yaw)
+    facing = np.abs(yaw) < TURN_DEAD_ZONE
+    # the raise is not tied to the yaw's sign: it stays, within a tenth
+    np.testing.assert_allclose(out[facing, 35] - out[facing, 36], 80.0, atol=8.0)
+
+
+def test_turn_balanced_is_continuous_in_the_yaw():
+    yaw, values = _turning_brows()
+    values[:, 35] += 30.0 * np.degrees(yaw) / 30.0  # some difference to balance
+    edge = np.full(len(yaw), TURN_DEAD_ZONE)
+    a = turn_balanced(values, np.where(np.abs(yaw) > TURN_DEAD_ZONE, yaw, edge))
+    b = turn_balanced(values, np.where(np.abs(yaw) > TURN_DEAD_ZONE, yaw, edge * 1.001))
+    assert np.abs(a - b).max() < 0.5  # no pop where a frame crosses the dead zone

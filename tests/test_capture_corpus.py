@@ -80,6 +80,16 @@ def test_smile_and_brows(ict_sides):
     assert take.values[left_brow, 31].max() > take.values[left_brow, 32].max()
 
 
+def test_turning_the_head_does_not_tilt_the_outer_brows(ict_sides):
+    # in a head turn the near side's outer brow read higher than the far side's (|35 - 36| up
+    # to 16 on this clip while the brows rest, a sixth of the brows' raise of 102);
+    # turn_balanced takes out what follows the yaw (3 left): a tenth of the raise is the bound
+    _, take = ict_sides
+    raise_peak = take.values[_event("brows"), 35:37].max()
+    turn = _event("head yaw left")
+    assert np.abs(take.values[turn, 35] - take.values[turn, 36]).max() < 0.1 * raise_peak
+
+
 def test_blinks_on_their_own_side(ict_sides):
     _, take = ict_sides
     left, right = _event("left blink"), _event("right blink")

@@ -17,6 +17,10 @@ stays open, where the face-mesh model moves both lids together and sees a tenth 
 :func:`autofdp.capture.take.eye_model_lids` averages the contour's closing with the share of the
 iris the lids cover (:mod:`autofdp.capture.iris_shade`), which sees a shut eye the contour reads
 half open.
+
+In a head turn the near side of the face is nearer the camera and looks larger: its outer brow
+reads higher over its eye than the far side's, by an amount that grows with the yaw
+(:func:`turn_balanced`, which takes that out of the outer brows 35/36).
 """
 
 from __future__ import annotations
@@ -59,6 +63,12 @@ UPPER_LID_SHARE = 0.8
 EYE_MODEL_UPPER = (10, 11, 12, 13, 14)
 EYE_MODEL_LOWER = (2, 3, 4, 5, 6)
 EYE_MODEL_CORNERS = (0, 8)
+#: The left/right FAP pairs whose side difference is cleared of what follows the head's yaw
+#: (:func:`turn_balanced`): the outer brows, where the difference follows the yaw most.
+TURN_BALANCED_PAIRS = ((35, 36),)
+#: Yaw below which nothing is balanced, radians (5 degrees): a frontal take is left exactly as
+#: read, and the yaw jitter of a still head (about a degree) does not enter the fit.
+TURN_DEAD_ZONE = np.radians(5.0)
 
 
 @dataclass(frozen=True)
@@ -197,3 +207,56 @@ def expression_faps(local: np.ndarray, neutral_local: np.ndarray, fapu: dict) ->
         rest = neutral_local[iris, axis] - neutral_local[list(corners), axis].mean()
         values[:, fap] = sign * np.arcsin(np.clip((offset - rest) / radius, -1, 1)) / AU
     return values
+
+
+def turn_excess(yaw: np.ndarray, dead_zone: float = TURN_DEAD_ZONE) -> np.ndarray:
+    """``(f,)`` the yaw beyond ``dead_zone`` (radians, signed; 0 inside it), continuous in yaw."""
+    return np.sign(yaw) * np.maximum(np.abs(yaw) - dead_zone, 0.0)
+
+
+def turn_balanced(values: np.ndarray, yaw: np.ndarray,
+                  pairs: tuple[tuple[int, int], ...] = TURN_BALANCED_PAIRS,
+                  dead_zone: float = TURN_DEAD_ZONE) -> np.ndarray:
+    """FAP values with the part of each pair's side difference that follows the yaw taken out.
+
+    Per pair (the face's left FAP, its right), the take's own least-squares slope ``k`` of the
+    difference ``left - right`` on the yaw beyond ``dead_zone`` (:func:`turn_excess`) is
+    measured over all frames, and ``k * excess / 2`` is taken from the left and given to the
+    right: their mean is kept, and so is every side difference that does not follow the turn
+    (a one-sided brow at rest, or in a turn where the other side moves too). The slope is the
+    take's own, not a constant: how much the near side gains depends on the camera's distance.
+
+    Parameters
+    ----------
+    values : (f, 69) float
+        FAP values of the frames with a face (:func:`expression_faps`).
+    yaw : (f,) float
+        The head's yaw in those frames, radians (MPEG-4 sign).
+    pairs : tuple of (int, int)
+        (left FAP, right FAP) pairs.
+    dead_zone : float
+        Radians.
+
+    Returns
+    -------
+    (f, 69) float
+        A copy; the same values when the head never turns beyond ``dead_zone``. The corrected
+        difference is the least-squares residual, so it is never larger (in the sum of squares)
+        than the one read.
+
+    Notes
+    -----
+    It assumes that what the face itself does with one side and not the other is, over the
+    take, unrelated to the yaw: a performer who raises the left brow whenever turning left
+    would have it taken out.
+    """
+    out = np.array(values, float, copy=True)
+    excess = turn_excess(np.asarray(yaw, float), dead_zone)
+    energy = excess @ excess
+    if energy == 0.0:
+        return out
+    for left, right in pairs:
+        slope = (excess @ (out[:, left] - out[:, right])) / energy
+        out[:, left] -= 0.5 * slope * excess
+        out[:, right] += 0.5 * slope * excess
+    return out

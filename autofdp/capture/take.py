@@ -16,6 +16,7 @@ from autofdp.capture.expression import (
     eye_aspect,
     face_coordinates,
     lid_faps,
+    turn_balanced,
 )
 from autofdp.capture.footage import open_video
 from autofdp.capture.pose import HeadPose, NeutralFace, head_faps, head_pose, neutral_face
@@ -116,7 +117,8 @@ def faps_from_track(track: LandmarkTrack, fps: float, options: CaptureOptions = 
     angles[found] = head_faps(pose.rotation, neutral.frame) * AU
     local = face_coordinates(pose.to_neutral(track.points[found]), neutral)
     neutral_local = face_coordinates(neutral.points[None], neutral)[0]
-    values[found] = expression_faps(local, neutral_local, neutral.fapu)
+    values[found] = turn_balanced(expression_faps(local, neutral_local, neutral.fapu),
+                                  angles[found, 1])
     if track.eye_points is not None:
         values[found, 19:23] = eye_model_lids(track.eye_points, found, neutral, track.iris_dark)
     values[found, 48:51] = angles[found] / AU
