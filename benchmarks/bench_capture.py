@@ -6,8 +6,9 @@ For each mesh: label it, render ``fixtures/capture_clips.py``'s clips as autofdp
 does (640x480, 25 frames/s; ``render_clip``: an untextured mesh's eyeballs get a drawn iris, as a
 camera would see one), capture them, and print per FAP the Pearson r against the FAPs
 that made the video, the peak head yaw in degrees against the truth, and the largest jaw reading
-while the head turns. ``corpus`` is motion no one here made (Xface, VREng); ``sides`` the
-project's own one-event-at-a-time clip. Speed: decoding, tracking and FAPs of the 640x480 corpus
+while the head turns. ``corpus`` is motion no one here made (Xface, VREng), ``facing`` the same
+with the head held still (what the turns cost); ``sides`` the project's own one-event-at-a-time
+clip. Speed: decoding, tracking and FAPs of the 640x480 corpus
 video, frames/s, best of 2 (the machine's other load is printed with it). ``--reuse`` takes the
 rigs and videos already in ``--out`` (same meshes and clips) instead of labelling and rendering
 again: the capture is still run on every video.
@@ -87,7 +88,8 @@ def round_trip(name: str, work: Path, reuse: bool = False) -> dict:
     if not (reuse and rig.exists()):
         label_to_files(MESHES[name], rig, overview=False)
     figures = {}
-    for clip, stream in (("corpus", capture_clips.corpus_stream(SHARED / "fap")),
+    corpus = capture_clips.corpus_stream(SHARED / "fap")
+    for clip, stream in (("corpus", corpus), ("facing", capture_clips.facing(corpus)),
                          ("sides", capture_clips.sides_stream())):
         video = render(MESHES[name], rig, stream, work / f"{name}_{clip}.mp4", reuse)
         take = capture_video(video)
