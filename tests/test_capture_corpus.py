@@ -3,7 +3,8 @@
 The ICT FaceKit head, labelled, plays ``fixtures/capture_clips.py``'s sides clip (one event at a
 time) at 640 x 480, its eyeballs with a drawn iris (``capture_clips.render_clip``); the capture
 must give each event on its own side and sign, the head's angles, the jaw and not the jaw
-while the head turns, the smile, the brows and the lids (r 0.8). The figures for motion no one
+while the head turns, the smile, the brows, the outer brows not tilted by the turn, and the lids
+(r 0.8). The figures for motion no one
 here made (the corpus clip, three meshes) are ``benchmarks/bench_capture.py``'s.
 """
 
