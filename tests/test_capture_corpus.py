@@ -3,7 +3,8 @@
 The ICT FaceKit head, labelled, plays ``fixtures/capture_clips.py``'s sides clip (one event at a
 time) at 640 x 480, its eyeballs with a drawn iris (``capture_clips.render_clip``); the capture
 must give each event on its own side and sign, the head's angles, the jaw and not the jaw
-while the head turns, the smile, the brows and the lids (r 0.8). The figures for motion no one
+while the head turns, the smile, the brows, the outer brows not tilted by the turn, and the lids
+(r 0.8). The figures for motion no one
 here made (the corpus clip, three meshes) are ``benchmarks/bench_capture.py``'s.
 """
 
@@ -78,6 +79,16 @@ def test_smile_and_brows(ict_sides):
     left_brow = _event("left brow")
     # the model couples the brows: the left one reads higher, not alone
     assert take.values[left_brow, 31].max() > take.values[left_brow, 32].max()
+
+
+def test_turning_the_head_does_not_tilt_the_outer_brows(ict_sides):
+    # in a head turn the near side's outer brow read higher than the far side's (|35 - 36| up
+    # to 16 on this clip while the brows rest, a sixth of the brows' raise of 102);
+    # turn_balanced takes out what follows the yaw (3 left): a tenth of the raise is the bound
+    _, take = ict_sides
+    raise_peak = take.values[_event("brows"), 35:37].max()
+    turn = _event("head yaw left")
+    assert np.abs(take.values[turn, 35] - take.values[turn, 36]).max() < 0.1 * raise_peak
 
 
 def test_blinks_on_their_own_side(ict_sides):
