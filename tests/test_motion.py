@@ -304,3 +304,35 @@ def test_ict_lash_strips_bend_smoothly_as_the_lid_closes():
         own = labels == part
         size = np.linalg.norm(motion[own], axis=1).max()
         assert laplacian[own].max() < 0.15 * size, part
+
+
+def test_ict_teeth_are_rigid_top_with_the_skull_bottom_with_the_jaw():
+    # The jaw's fade across its plane is the skin's, half a cheek wide: played on the teeth it
+    # turned ICT's top teeth by a third of the jaw and bent each one (weights 0.03-0.68 within
+    # a tooth), and the top gums, moved part way, stood in the open mouth as spikes. Each tooth
+    # is bone: weight 0 or 1, the same on all its vertices.
+    mesh, rig, _ = rigged("ict")
+    labels = connected_parts(mesh.faces, len(mesh.vertices))
+    jaw = rig["rotations"]["3"]
+    weight = np.zeros(len(mesh.vertices))
+    weight[jaw["vertices"]] = jaw["weights"]
+    frame = FaceFrame.from_dict(rig["frame"])
+    face = frame.to_face(mesh.vertices.astype(float))
+    fdp = rig["fdp"]
+    lip_line = 0.5 * (face[fdp["2.2"]["vertex"], 1] + face[fdp["2.3"]["vertex"], 1])
+    corners = np.abs(face[fdp["8.3"]["vertex"], 0] - face[fdp["8.4"]["vertex"], 0])
+    sizes = np.bincount(labels)
+    teeth = [p for p in range(len(sizes)) if 50 <= sizes[p] < 400
+             and np.abs(face[labels == p, 0]).max() < 0.7 * corners
+             and face[labels == p, 2].mean() < face[fdp["2.2"]["vertex"], 2]
+             and abs(face[labels == p, 1].mean() - lip_line) < 0.5 * corners]
+    assert len(teeth) >= 28  # ICT has 32
+    still, turned = [], []
+    for part in teeth:
+        w = weight[labels == part]
+        assert np.ptp(w) < 1e-6, part
+        assert w[0] in (0.0, 1.0), part
+        (still if w[0] == 0.0 else turned).append(face[labels == part, 1].mean())
+    # Half stay (the top row), half turn (the bottom row), and the top row is the higher.
+    assert len(still) >= 14 and len(turned) >= 14, (len(still), len(turned))
+    assert np.mean(still) > np.mean(turned) + 0.1 * corners

@@ -78,7 +78,7 @@ def attached_parts(builder: RegionBuilder, rots: Mapping) -> tuple[np.ndarray, n
     close[np.unique(part_of[dist <= reach])] = True
     blocked = np.zeros(labels.max() + 1, bool)
     blocked[np.unique(labels[taken])] = True
-    blocked[_mouth_parts(builder, labels, skin)] = True
+    blocked[rotations.mouth_parts(builder, labels, skin)] = True
     keep = close[part_of] & ~blocked[part_of]
     # A part's vertex far from the skin (a lash's tip) follows the skin where the part is
     # rooted, the skin vertex of the nearest of the part's own vertices that touch the skin: the
@@ -94,25 +94,6 @@ def attached_parts(builder: RegionBuilder, rots: Mapping) -> tuple[np.ndarray, n
                 builder.vertices[candidates[loose]])
             anchor[loose] = anchor[roots[j]]
     return candidates[keep].astype(np.int64), anchor[keep].astype(np.int64)
-
-
-def _mouth_parts(builder: RegionBuilder, labels: np.ndarray, skin: int) -> np.ndarray:
-    """Parts whose centre is inside the mouth: behind the lips, between the corners."""
-    fdp = builder.rig["fdp"]
-    face = builder.face_coords
-    need = [i for i in ("8.1", "8.2", "8.3", "8.4", "2.1") if i in fdp]
-    if len(need) < 5:
-        return np.zeros(0, np.int64)
-    pts = {i: face[builder.fdp_vertex(i)] for i in need}
-    counts = np.bincount(labels)
-    centres = np.stack([np.bincount(labels, weights=face[:, k]) for k in range(3)], 1) / \
-        np.maximum(counts, 1)[:, None]
-    half = 0.5 * abs(pts["8.3"][0] - pts["8.4"][0])
-    inside = ((np.abs(centres[:, 0]) < 1.2 * half)
-              & (centres[:, 1] < pts["8.1"][1] + 0.5 * half) & (centres[:, 1] > pts["2.1"][1])
-              & (centres[:, 2] < min(pts["8.1"][2], pts["8.2"][2])))
-    inside[skin] = False
-    return np.flatnonzero(inside)
 
 
 #: Rounds of averaging over each attached part's own edges (:func:`part_follow_matrix`).

@@ -110,6 +110,103 @@ def components(builder: RegionBuilder) -> np.ndarray:
     return labels[builder.solver.rep]
 
 
+def mouth_parts(builder: RegionBuilder, labels: np.ndarray, skin: int) -> np.ndarray:
+    """Separate parts whose centre is inside the mouth: teeth, gums, tongue, a mouth bag.
+
+    Behind the lips, between the mouth corners (with a fifth to spare), above the chin and
+    below the top lip by less than half the mouth's width (the top molars' crowns and gums sit
+    that high).
+
+    Returns
+    -------
+    (k,) int64
+        Their component labels (``labels``' values).
+    """
+    fdp = builder.rig["fdp"]
+    face = builder.face_coords
+    need = [i for i in ("8.1", "8.2", "8.3", "8.4", "2.1") if i in fdp]
+    if len(need) < 5:
+        return np.zeros(0, np.int64)
+    pts = {i: face[builder.fdp_vertex(i)] for i in need}
+    counts = np.bincount(labels)
+    centres = np.stack([np.bincount(labels, weights=face[:, k]) for k in range(3)], 1) / \
+        np.maximum(counts, 1)[:, None]
+    # Only parts drawn as surfaces: MakeHuman's loose helper vertices (in no triangle) are not.
+    drawn = np.zeros(len(counts), bool)
+    drawn[labels[np.unique(np.asarray(builder.solver.faces, np.int64))]] = True
+    half = 0.5 * abs(pts["8.3"][0] - pts["8.4"][0])
+    inside = ((np.abs(centres[:, 0]) < 1.2 * half)
+              & (centres[:, 1] < pts["8.1"][1] + half) & (centres[:, 1] > pts["2.1"][1])
+              & (centres[:, 2] < min(pts["8.1"][2], pts["8.2"][2])) & drawn)
+    inside[skin] = False
+    return np.flatnonzero(inside).astype(np.int64)
+
+
+#: A part inside the mouth larger than this many times the median one is soft tissue (the
+#: gums and tongue as one mesh), not a tooth: it is split vertex by vertex.
+SOFT_PART_SIZE = 5.0
+#: Rounds of averaging over a soft part's own edges between its upper and lower halves.
+SOFT_PART_SMOOTHING = 8
+
+
+def mouth_part_weights(builder: RegionBuilder, labels: np.ndarray, skin: int,
+                       plane_weights: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The jaw's weight on the parts inside the mouth: each tooth rigid, the gums split.
+
+    The mandible's fade across its plane (``plane_weights``) is the skin's: half a cheek
+    wide, it runs through the teeth, and played on them it turned ICT's top teeth by a third
+    of the jaw and bent each tooth (its weights 0.03-0.68). A tooth is bone: it turns with the
+    jaw (weight 1) when most of the fade's weight on it says it is the jaw's (mean >= 0.5),
+    else it stays with the skull (0). A part much larger than the teeth (gums and tongue in one
+    mesh, :data:`SOFT_PART_SIZE`) takes, vertex by vertex, the weight of the nearest tooth,
+    averaged over its own edges (:data:`SOFT_PART_SMOOTHING` rounds) where its top and bottom
+    halves meet: the bottom gums and the tongue go with the bottom teeth, the top gums stay.
+    Without teeth every part keeps the fade.
+
+    Returns
+    -------
+    vertices : (k,) int64
+        The mouth parts' vertices.
+    weights : (k,) float64
+        Their jaw weights, in [0, 1].
+    """
+    from scipy.spatial import cKDTree
+
+    parts = mouth_parts(builder, labels, skin)
+    if len(parts) == 0:
+        return np.zeros(0, np.int64), np.zeros(0)
+    counts = np.bincount(labels)
+    sizes = counts[parts]
+    soft = sizes > SOFT_PART_SIZE * np.median(sizes)
+    teeth = parts[~soft]
+    w = np.asarray(plane_weights, float).copy()
+    means = np.bincount(labels, weights=w) / np.maximum(counts, 1)
+    ids = np.flatnonzero(np.isin(labels, parts))
+    if len(teeth) == 0:
+        return ids, w[ids]
+    tooth_ids = np.flatnonzero(np.isin(labels, teeth))
+    jaw_side = (means[labels[tooth_ids]] >= 0.5).astype(float)
+    w[tooth_ids] = jaw_side
+    tree = cKDTree(builder.vertices[tooth_ids])
+    faces = np.asarray(builder.solver.faces, np.int64)
+    for part in parts[soft]:
+        own = np.flatnonzero(labels == part)
+        _, nearest = tree.query(builder.vertices[own])
+        value = jaw_side[nearest]
+        local = np.full(len(labels), -1, np.int64)
+        local[own] = np.arange(len(own))
+        edges = local[np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])]
+        edges = edges[(edges >= 0).all(axis=1)]
+        count = np.bincount(edges.ravel(), minlength=len(own)) + 1.0
+        for _ in range(SOFT_PART_SMOOTHING):
+            total = value.copy()
+            np.add.at(total, edges[:, 0], value[edges[:, 1]])
+            np.add.at(total, edges[:, 1], value[edges[:, 0]])
+            value = total / count
+        w[own] = value
+    return ids, w[ids]
+
+
 def find_eyeball(vertices: np.ndarray, labels: np.ndarray, pupil: np.ndarray,
                  frame: FaceFrame, es0: float) -> tuple[np.ndarray, np.ndarray] | str:
     """The eyeball behind a pupil: a near-spherical separate component.
@@ -385,24 +482,13 @@ def jaw_rotation(builder: RegionBuilder, rig: Mapping, labels: np.ndarray,
         if barrier.name == "lips":
             w = jaw_around_mouth(builder, barrier, w)
     w *= head_w
-    # Lower teeth, gums and tongue: separate components below the mouth line, behind the lips.
-    mouth = [builder.fdp_vertex(i) for i in ("8.3", "8.4", "2.4", "2.5") if i in fdp]
-    if mouth:
-        face = builder.face_coords
-        mouth_y = face[mouth, 1].mean()
-        mouth_z = face[mouth, 2].mean()
-        mouth_c = face[mouth].mean(axis=0)
-        own = labels[chin_id]
-        counts = np.bincount(labels)
-        sums = np.stack([np.bincount(labels, weights=face[:, k]) for k in range(3)], axis=1)
-        centroids = sums / np.maximum(counts, 1)[:, None]
-        inner = ((centroids[:, 1] < mouth_y) & (centroids[:, 2] < mouth_z)
-                 & (np.linalg.norm(centroids - mouth_c, axis=1) < 0.6 * es0))
-        inner[own] = False
-        lower_parts = np.flatnonzero(inner & (counts > 0))
-        if len(lower_parts):
-            w[np.isin(labels, lower_parts)] = 1.0
-            note += f"; {len(lower_parts)} separate parts below the mouth (teeth, tongue) follow"
+    # Teeth, gums and tongue: each tooth with the jaw or the skull, the gums split between.
+    inside, inside_w = mouth_part_weights(builder, labels, int(labels[chin_id]), w)
+    if len(inside):
+        w[inside] = inside_w
+        moved = np.unique(labels[inside[inside_w > 0.5]])
+        note += (f"; {len(moved)} separate parts inside the mouth (bottom teeth, gums, tongue)"
+                 " follow")
     ids = np.flatnonzero(w > 0)
     w = w[ids]
     w[ids == chin_id] = 1.0
