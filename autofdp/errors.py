@@ -12,6 +12,11 @@ class MeshError(AutofdpError):
     """A mesh file that cannot be used (missing, corrupt, no faces, no face on it...)."""
 
 
+class FapuError(AutofdpError):
+    """Labelled points that cannot measure the face frame or the FAPU (missing, coincident, or
+    a unit non-positive): the labelling is inconsistent, e.g. a mouth above the nose."""
+
+
 class RigError(AutofdpError):
     """A rig file that is missing, malformed, or does not match its mesh."""
 

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from autofdp.errors import AutofdpError
+from autofdp.errors import FapuError
 
 logger = logging.getLogger(__name__)
 
@@ -87,7 +87,7 @@ def face_frame(points: Positions) -> FaceFrame:
 
     Raises
     ------
-    AutofdpError
+    FapuError
         If the points needed are missing or degenerate.
     """
     left_eye = _mean_of(points, "3.5")
@@ -99,10 +99,10 @@ def face_frame(points: Positions) -> FaceFrame:
     if mouth is None:
         mouth = _mean_of(points, "2.2")
     if left_eye is None or right_eye is None or mouth is None:
-        raise AutofdpError("cannot set up the face frame: eyes or mouth corners are not labelled")
+        raise FapuError("cannot set up the face frame: eyes or mouth corners are not labelled")
     if np.linalg.norm(left_eye - right_eye) == 0 or np.linalg.norm(left_eye + right_eye
                                                                    - 2 * mouth) == 0:
-        raise AutofdpError("cannot set up the face frame: eye and mouth points coincide")
+        raise FapuError("cannot set up the face frame: eye and mouth points coincide")
     eyes = 0.5 * (left_eye + right_eye)
     return frame_from_axes(eyes, left_eye - right_eye, eyes - mouth)
 
@@ -151,14 +151,14 @@ def measure_fapu(
 
     Raises
     ------
-    AutofdpError
+    FapuError
         If a point a unit needs is missing, or a unit comes out non-positive.
     """
     notes: list[str] = []
 
     def face(fdp: str) -> np.ndarray:
         if fdp not in points:
-            raise AutofdpError(f"cannot measure the FAPU: feature point {fdp} is not labelled")
+            raise FapuError(f"cannot measure the FAPU: feature point {fdp} is not labelled")
         return frame.to_face(np.asarray(points[fdp], float)[None])[0]
 
     es0 = face("3.5")[0] - face("3.6")[0]
@@ -184,7 +184,7 @@ def measure_fapu(
     fapu = {"ES0": es0, "IRISD0": irisd0, "ENS0": ens0, "MNS0": mns0, "MW0": mw0}
     bad = [name for name, value in fapu.items() if not value > 0]
     if bad:
-        raise AutofdpError(
+        raise FapuError(
             f"FAPU {', '.join(bad)} came out non-positive ({fapu}); the labels are inconsistent "
             "(check the face's orientation with --up/--front or --auto-orient)"
         )

@@ -25,7 +25,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from autofdp.detect.landmarks import FaceLandmarks, LandmarkDetector
-from autofdp.errors import MeshError
+from autofdp.errors import FapuError, MeshError
 from autofdp.fapu import FaceFrame
 from autofdp.geometry.geodesic import weld_map
 from autofdp.geometry.normals import vertex_normals
@@ -175,7 +175,9 @@ def label_mesh(mesh: FaceMesh, options: LabelOptions | None = None) -> dict:
                                                          occlusion)
         try:
             rig = _label_styled(mesh, detector, options, stage, colors)
-        except MeshError as error:  # the surface was checked above: the face was not found
+        except (MeshError, FapuError) as error:
+            # The surface was checked above: the face was not found, or its points were
+            # inconsistent (a mouth above the nose: no unit to measure); another look may do.
             failure = failure or error
             if style is not None:
                 stage("style", f"{style} look: {error}")
@@ -221,7 +223,9 @@ def _label_from_geometry(mesh: FaceMesh, detector: LandmarkDetector, options: La
             rig = _label_with_hints(mesh, detector, replace(
                 options, hints=found.points, hint_source="the shape (geometry_hints)"), stage,
                 from_shape=True)
-        except (MeshError, HintError) as error:
+        except (MeshError, HintError, FapuError) as error:
+            # A set whose points cannot measure the FAPU (mr. fixit's: its "nose" below its
+            # "mouth") is not a face; the next set may be.
             stage("geometry_hints", f"shape's points {k + 1}: {error}")
             continue
         if found.mouth == "pockets" and not _lips_traced(rig):

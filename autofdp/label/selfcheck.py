@@ -161,6 +161,14 @@ MIRROR_MEDIAN_LIMIT = 0.12
 #: goat: 0.090 with hand-picked hints, 0.079 from its shape's five points).
 PROPORTIONS = {"ENS0": (0.25, 2.5), "MW0": (0.2, 2.5), "MNS0": (0.05, 0.9)}
 
+#: How far down the nose tip sits from the pupils toward the mouth corners, as a share of the
+#: pupils-to-corners height in the face frame: at least this. The corpus 0.51-0.60 (the scan
+#: lowest), the goat's snout 0.72, Suzanne 0.43, assimp's mannequin and Sydney 0.73 and 0.57;
+#: the Irrlicht dwarf labelled from its shape with its "eyes" on its horns' bases, its "nose"
+#: on its helmet's brim between them: 0.33 (exit 0 before this check, every point off its
+#: feature). 0.38 sits between the dwarf and Suzanne (a nose this high is on the brow).
+NOSE_TIP_DROP = 0.38
+
 #: Median distance (ES0) from the mirror images of the face's vertices to the surface: the
 #: corpus 0.003-0.018 (the scan highest), the monkey labelled on the side of its head 0.41.
 #: 0.08 is four times the scan's.
@@ -258,7 +266,7 @@ def _check_mirror(rig: Mapping, p: Mapping[str, np.ndarray], ids: set[str]) -> D
 
 
 _FAPU_POINTS = {"ENS0": ("3.5", "3.6", "9.15"), "MW0": ("8.3", "8.4"),
-                "MNS0": ("9.15", "2.2")}
+                "MNS0": ("9.15", "2.2"), "nose tip drop": ("3.5", "3.6", "9.3", "8.3", "8.4")}
 
 
 def _check_proportions(rig: Mapping, p: Mapping[str, np.ndarray], ids: set[str]
@@ -270,11 +278,29 @@ def _check_proportions(rig: Mapping, p: Mapping[str, np.ndarray], ids: set[str]
         ratio = float(fapu[key]) / es0
         if not low <= ratio <= high:
             off.append((key, ratio, low, high))
+    drop = nose_tip_drop(p)
+    if drop is not None and drop < NOSE_TIP_DROP:
+        off.append(("nose tip drop", drop, NOSE_TIP_DROP, None))
     if not off:
         return None
     fdps = tuple(sorted({i for key, *_ in off for i in _FAPU_POINTS[key]}, key=_sort_key))
     return Doubt("proportions", "the face's proportions are outside any face's: " + ", ".join(
-        f"{key}/ES0 = {r:.2f} (expected {lo:g}-{hi:g})" for key, r, lo, hi in off), fdps)
+        f"{key}/ES0 = {r:.2f} (expected {lo:g}-{hi:g})" if hi is not None else
+        f"the nose tip {r:.2f} of the way down from the eyes to the mouth (expected at least "
+        f"{lo:g}: a nose tip this high is on the brow)" for key, r, lo, hi in off), fdps)
+
+
+def nose_tip_drop(p: Mapping[str, np.ndarray]) -> float | None:
+    """How far down from the pupils toward the mouth corners the nose tip 9.3 is, as a share
+    of their height difference (``p`` from :func:`face_points`: face frame, y up); None
+    without the points or when the corners are not below the pupils (the order check's)."""
+    if not {"3.5", "3.6", "9.3", "8.3", "8.4"} <= set(p):
+        return None
+    eyes = 0.5 * (p["3.5"][1] + p["3.6"][1])
+    height = eyes - 0.5 * (p["8.3"][1] + p["8.4"][1])
+    if not height > 0:
+        return None
+    return float((eyes - p["9.3"][1]) / height)
 
 
 def _check_confidence(rig: Mapping, p: Mapping[str, np.ndarray], ids: set[str]
