@@ -2,7 +2,8 @@
 # Installs autofdp on a Debian/Ubuntu machine, into a virtual environment of this checkout.
 #
 #   ./install.sh          the library and the autofdp command, in .venv/
-#   ./install.sh --test   also the test tools (pytest, ruff, ...; Xvfb, xdotool, ffprobe, Blender)
+#   ./install.sh --test   also the test tools (pytest, ruff, ...; Xvfb, xdotool, ffprobe, Blender,
+#                         assimp and its test models: the heads made by others)
 #
 # 1. apt: the shared libraries the wheels load (EGL/Mesa for headless rendering; libusb and X11
 #    for Open3D, whose review window also dlopens the X11 extensions GLFW uses) and, where the
@@ -44,7 +45,8 @@ py_version=$("$python" -c 'import sys; print("%d.%d" % sys.version_info[:2])')
 # libraries Open3D's GLFW dlopens for the review window.
 apt_packages=(libegl1 libegl-mesa0 libgl1 libgl1-mesa-dri libusb-1.0-0 libx11-6 libx11-xcb1
               libxcursor1 libxext6 libxi6 libxinerama1 libxrandr2 libxrender1 libxxf86vm1)
-(( test_tools )) && apt_packages+=(xvfb xdotool ffmpeg x11-utils blender python3-numpy)
+(( test_tools )) && apt_packages+=(xvfb xdotool ffmpeg x11-utils blender python3-numpy
+                                   assimp-utils assimp-testmodels)
 if [[ ! -x "$venv/bin/python" ]] && ! "$python" -c 'import ensurepip, venv' 2>/dev/null; then
   apt_packages+=("python$py_version-venv")  # Debian splits venv and ensurepip out of python3
 fi

@@ -1,0 +1,110 @@
+"""Heads made by others: characters from Debian's ``assimp-testmodels``, converted at test time.
+
+Each model is converted into ``tmp_path`` with ``assimp export`` (``assimp-utils``), labelled
+with ``--auto-orient``, and checked against what its overview showed when looked at (the
+README's stylized-heads table): the mannequin's face labels (exit 0, no doubt, the key points
+near points picked by eye); the dwarf under a horned helmet and the bison do not, and say so
+(exit 2), where the dwarf was exit 0 with every point off its feature (its "eyes" on its horns'
+bases, its "nose" on its helmet's brim: the self-check's nose-tip drop, ``selfcheck.py``).
+The tests skip when ``assimp`` or the package is absent (``install.sh --test`` installs both).
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from autofdp.cli import main
+
+MODELS = Path("/usr/share/assimp/models")
+
+
+def _converted(tmp: Path, model: str) -> Path:
+    """``model`` (a path under :data:`MODELS`) exported by assimp as an OBJ in ``tmp``."""
+    source = MODELS / model
+    if shutil.which("assimp") is None:
+        pytest.skip("assimp is not installed (install.sh --test installs assimp-utils)")
+    if not source.is_file():
+        pytest.skip(f"{source} is not available (install.sh --test installs assimp-testmodels)")
+    out = tmp / (source.stem.lower() + ".obj")
+    subprocess.run(["assimp", "export", str(source), str(out)], check=True,
+                   capture_output=True, timeout=120)
+    return out
+
+
+def _label(mesh: Path, capsys) -> tuple[int, dict | None, str]:
+    """``autofdp label MESH --auto-orient``: the exit status, the rig (None when none was
+    written) and the error output."""
+    rig_path = mesh.with_suffix(".rig.json")
+    status = main(["label", str(mesh), "-o", str(rig_path), "--auto-orient", "--no-regions",
+                   "--no-overview", "-q"])
+    rig = json.loads(rig_path.read_text()) if rig_path.is_file() else None
+    return status, rig, capsys.readouterr().err
+
+
+#: Points picked by eye on renders of the converted mannequin (``BLEND/HUMAN.blend``, (c) 2010
+#: Tobias Rittig; assimp keeps Blender's axes: +Z up, the face toward -Y): the nose tip is the
+#: tip of its profile in a side view (the head's most forward vertex); the eyes the middles of
+#: the hollows under the brow in a front view (no eyeballs are modelled: the hollow is about
+#: 0.2 units = half an eye distance across); the chin the bottom of the chin's front in the side
+#: view; each put on the surface by a ray from in front. Mesh units; the face's own left is +X.
+MANNEQUIN_PICKED = {"3.5": [0.2, -0.367, 4.95], "3.6": [-0.2, -0.367, 4.95],
+                    "9.3": [0.0, -0.586, 4.711], "2.1": [0.0, -0.458, 4.22]}
+
+#: How near (in the labelling's ES0) each labelled point must be to its pick: the nose tip is a
+#: sharp feature (measured 0.07); the chin's bottom and the eyes' hollows are broad (half an
+#: eye distance across), whose middles a click finds only to about a third of that (measured
+#: 0.10, and 0.03 / 0.11). A point on the next feature (the eye on the brow, the nose tip on
+#: the upper lip) is 0.4 ES0 or more away.
+MANNEQUIN_TOLERANCE = {"3.5": 0.2, "3.6": 0.2, "9.3": 0.15, "2.1": 0.2}
+
+
+@pytest.mark.slow
+def test_the_mannequin_labels_with_auto_orient(tmp_path, capsys):
+    """A stylized human head without eyeballs or lips (a smooth mannequin, whole body, +Z up):
+    with --auto-orient it labels on the occlusion-curvature look (exit 0, no doubt); the eyes,
+    brows, nose and chin on their features (the overview and a close render looked at)."""
+    mesh = _converted(tmp_path, "BLEND/HUMAN.blend")
+    status, rig, err = _label(mesh, capsys)
+    assert status == 0, err
+    assert rig["labelling"]["doubts"] == []
+    es0 = rig["fapu"]["ES0"]
+    for fdp, picked in MANNEQUIN_PICKED.items():
+        gap = np.linalg.norm(np.asarray(rig["fdp"][fdp]["position"]) - picked) / es0
+        assert gap < MANNEQUIN_TOLERANCE[fdp], (fdp, gap)
+    p = {fdp: np.asarray(e["position"]) for fdp, e in rig["fdp"].items()}
+    # No lips are modelled: the mouth's corners lie where a mouth would be, either side of the
+    # midline between the nose tip and the chin.
+    for corner, side in (("8.3", 1), ("8.4", -1)):
+        assert side * p[corner][0] > 0.05 and p["2.1"][2] < p[corner][2] < p["9.3"][2], corner
+
+
+@pytest.mark.slow
+def test_the_horned_dwarf_says_it_cannot_label(tmp_path, capsys):
+    """Irrlicht's dwarf (``COB/dwarf.cob``, low-poly, its eyes barely cut under a helmet's brim,
+    no texture in the package): no look finds its face, and the shape's first five points put
+    the eyes on the horns' bases and the nose tip on the brim between them, which labelled
+    without doubt (exit 0) before the self-check measured how high the nose tip is (0.33 of
+    the way from the eyes to the mouth, against 0.43-0.73 on the corpus, Suzanne and the
+    goat). Now every set is doubted or turned away: exit 2, no rig."""
+    mesh = _converted(tmp_path, "COB/dwarf.cob")
+    status, rig, err = _label(mesh, capsys)
+    assert status == 2, (status, rig and rig["labelling"]["doubts"])
+    assert rig is None
+    assert "no face found" in err
+
+
+@pytest.mark.slow
+def test_the_bison_says_it_cannot_label(tmp_path, capsys):
+    """The Wuson bison (``OBJ/WusonOBJ.obj``, whole body, untextured): the landmark model sees
+    no face in any look or orientation, and the one set of five points its shape gives is
+    doubted (ENS0/ES0 5.5: its "eyes" are not its eyes): exit 2, no rig, never exit 0."""
+    mesh = _converted(tmp_path, "OBJ/WusonOBJ.obj")
+    status, rig, err = _label(mesh, capsys)
+    assert status == 2, (status, rig and rig["labelling"]["doubts"])
+    assert "no face found" in err
