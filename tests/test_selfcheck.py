@@ -75,6 +75,17 @@ def test_doubts_on_points_off_their_features():
     mirror = [d for d in doubts if d.code == "mirror"]
     assert mirror and {"3.12", "3.8"} & set(mirror[0].fdps), doubts
 
+    # The nose tip up between the eyes (the Irrlicht dwarf from its shape: its "nose" on its
+    # helmet's brim, 0.33 of the way down to the mouth; the corpus 0.51-0.60).
+    assert selfcheck.nose_tip_drop(selfcheck.face_points(rig)) > 0.5
+
+    def raise_nose(fdp, p):
+        return p + np.array([0, 0.25, 0]) if fdp == "9.3" else p
+
+    doubts = check_labelling(_moved(rig, raise_nose))
+    nose = [d for d in doubts if d.code == "proportions"]
+    assert nose and "9.3" in nose[0].fdps and "nose tip" in nose[0].message, doubts
+
     # Upside down: the mouth above the eyes.
     doubts = check_labelling(_moved(rig, lambda fdp, p: p * np.array([1, -1, 1])))
     assert "order" in {d.code for d in doubts}
