@@ -8,7 +8,7 @@ face to label in a view (searching image windows for a small face, the biggest o
 from __future__ import annotations
 
 import logging
-from dataclasses import dataclass
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -25,6 +25,12 @@ logger = logging.getLogger(__name__)
 
 #: Minimum BlazeFace score to accept a face.
 MIN_FACE_SCORE = 0.5
+#: A whole view's facing score (:func:`_facing_score`) that ends the search for the face's
+#: orientation; below it the search of image windows for a small face runs too, and the better
+#: of the two is kept.
+CONFIRMED_FACING = 0.45
+#: How many of a view's distinct faces the search for a small face looks at.
+SMALL_FACE_CANDIDATES = 3
 
 
 def rotation_about(axis: np.ndarray, degrees: float) -> np.ndarray:
@@ -48,11 +54,13 @@ def _crops(size: int) -> list[tuple[int, int, int]]:
 @dataclass
 class FaceBox:
     """The face chosen in a view: ``box (4,)`` (x0, y0, x1, y1 pixels), its ``score`` and how
-    many distinct faces the view showed (``count``, 0 when none scored above the threshold)."""
+    many distinct faces the view showed (``count``, 0 when none scored above the threshold);
+    ``others (k, 4)``: the other faces' boxes, best scored first."""
 
     box: np.ndarray
     score: float
     count: int
+    others: np.ndarray = field(default_factory=lambda: np.zeros((0, 4)))
 
 
 #: Faces whose box areas are within this ratio of the largest count as equally big; of those,
@@ -102,7 +110,8 @@ def find_face_box(
     big = chosen[area >= SAME_SIZE * area.max()]
     off_centre = np.linalg.norm(centres[big] - 0.5 * size, axis=1)
     pick = int(big[np.argmin(off_centre)])
-    return FaceBox(box_array[pick], float(score_array[pick]), len(faces))
+    others = box_array[[k for k in faces if k != pick]].reshape(-1, 4)
+    return FaceBox(box_array[pick], float(score_array[pick]), len(faces), others)
 
 
 def _facing_score(
@@ -170,6 +179,7 @@ def choose_orientation(
     with Renderer(render_view(mesh, surface) if surface.changed else mesh, size, size,
                   vertex_colors) as renderer:
         views = []
+        first = None  # the whole views' scores, when they confirm a face only weakly
         for rotation in axis_orientations():
             vertices = mesh.vertices @ rotation.T
             camera = framing_camera(vertices[used], np.array([0.0, 0.0, -1.0]),
@@ -181,14 +191,32 @@ def choose_orientation(
             facing = np.zeros(len(views))
             for k in np.flatnonzero(scores >= MIN_FACE_SCORE):
                 rotation, vertices, camera, image = views[k]
-                if small_faces:
-                    camera = _zoom_on_box(camera, found[k].box)
-                    image = renderer.draw(vertices, camera)
-                facing[k] = _facing_score(detector, image, camera, rotation, caster)
+                if not small_faces:
+                    facing[k] = _facing_score(detector, image, camera, rotation, caster)
+                    continue
+                # The biggest "face" of a small body can be its chest: the others (a few)
+                # are looked at too, and the one the landmark model takes best is kept.
+                for box in [found[k].box, *found[k].others[:SMALL_FACE_CANDIDATES - 1]]:
+                    zoomed = _zoom_on_box(camera, box)
+                    score = _facing_score(detector, renderer.draw(vertices, zoomed), zoomed,
+                                          rotation, caster)
+                    if score > facing[k]:
+                        facing[k] = score
+                        found[k] = replace(found[k], box=box)
             # A whole view of a body can score 0.5 on its torso; only a face the landmark
-            # model confirms ends the search.
-            if facing.max() > 0:
+            # model confirms surely ends the search: MakeHuman's whole body upside down was
+            # "confirmed" at 0.31 (a nose barely before the eyes), and its face, small in
+            # the right way up, was never looked for.
+            logger.debug("orientation stage (small faces %s): detector %s, facing %s", small_faces,
+                         np.round(scores, 2), np.round(facing, 2))
+            if facing.max() >= CONFIRMED_FACING:
                 break
+            if facing.max() > 0 and not small_faces:
+                first = (facing.copy(), scores.copy(), found)
+        if facing.max() < CONFIRMED_FACING and first is not None and \
+                first[0].max() >= facing.max():
+            facing, scores, found = first
+            small_faces = False
         best = int(np.argmax(facing)) if facing.max() > 0 else int(np.argmax(scores))
         logger.debug("orientation scores: detector %s, facing %s", np.round(scores, 2),
                      np.round(facing, 2))
