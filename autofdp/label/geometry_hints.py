@@ -294,6 +294,21 @@ MOUTH_FACING = 0.2
 #: Mouths tried per eye pair (the labeller's self-check decides between them).
 MOUTHS_PER_PAIR = 2
 
+#: A mouth is at most this many eye distances from the eyes' middle: the self-check's widest
+#: proportions (ENS0/ES0 2.5 plus MNS0/ES0 0.9, :mod:`autofdp.label.selfcheck`) put it no
+#: farther, so a crease beyond is not tried (a whole body's tail: the Wuson bison's 7.3 and
+#: 9.6, tried first as the farthest and doubted, ENS0/ES0 5.5). Suzanne's and the goat's
+#: mouths are 1.1-1.5 away.
+MOUTH_REACH = 3.4
+
+#: A snout's gape: a mouth behind the nose tip at most this many eye distances below it (the
+#: tip along the face's up). An open mouth on a long snout runs back from the tip to its
+#: corners, which are then farther from the tip than from the eyes (the Wuson bison's: 1.03
+#: eye distances behind the tip, 0.29 below it, 1.18 times as far from it as from the eyes);
+#: a crease under the jaw is far below the tip (the goat's neck: 1.10-1.38, which the rule
+#: "nearer the nose than the eyes" alone keeps out, 1.31-1.35 as far).
+GAPE_DROP = 0.5
+
 
 @dataclass(frozen=True)
 class FaceLayout:
@@ -488,6 +503,14 @@ def _add(found: list[ShapeHints], hints: ShapeHints, es: float) -> int:
     return 1
 
 
+def _snout_gape(tip: np.ndarray, lips: np.ndarray, layout: FaceLayout, es: float) -> bool:
+    """Whether mouth corners whose middle is ``lips (3,)`` are those of a snout's gape: behind
+    the nose tip ``tip (3,)`` and at most :data:`GAPE_DROP` eye distances ``es`` below it."""
+    behind = float((tip - lips) @ layout.forward)
+    drop = float((tip - lips) @ layout.up)
+    return behind > 0 and drop <= GAPE_DROP * es
+
+
 def _hints_for(vertices: np.ndarray, normals: np.ndarray, plane: Plane, caster,
                eyes: np.ndarray, eye_normal: np.ndarray, mouth: np.ndarray,
                centre: np.ndarray, facing_ids: np.ndarray | None
@@ -501,6 +524,8 @@ def _hints_for(vertices: np.ndarray, normals: np.ndarray, plane: Plane, caster,
     lips = mouth.mean(axis=0)
     if np.linalg.norm(centre - middle) < 0.6 * es:
         return None  # the brow or the nose between or just below the eyes
+    if np.linalg.norm(centre - middle) > MOUTH_REACH * es:
+        return None  # too far for a face's mouth (a tail, a foot)
     layout = face_layout(plane, eyes, mouth, eye_normal)
     if layout is None:
         return None
@@ -510,9 +535,11 @@ def _hints_for(vertices: np.ndarray, normals: np.ndarray, plane: Plane, caster,
     tip = nose_tip(vertices, plane, layout, eyes, mouth)
     if tip is None or (tip - middle) @ layout.forward <= 0:
         return None  # the nose sticks out in front of the eyes
-    if np.linalg.norm(tip - lips) >= np.linalg.norm(middle - lips):
+    if np.linalg.norm(tip - lips) >= np.linalg.norm(middle - lips) \
+            and not _snout_gape(tip, lips, layout, es):
         return None  # the mouth is nearer the nose than the eyes (below it, or under a
-        # snout's tip); a crease far behind the snout is not the mouth
+        # snout's tip), or a snout's gape runs back from the tip to it; a crease far behind
+        # and below the snout is not the mouth
     # On the plane (a flat nose's most protruding vertex may be beside it), then on the
     # surface seen from in front, like the eyes.
     on = _in_front(caster, np.vstack([eyes, plane.mirror(tip[None])[0] * 0.5 + tip * 0.5]),
