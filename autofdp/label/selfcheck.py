@@ -50,7 +50,8 @@ class Doubt:
 
 
 #: Doubt codes a rig may hold.
-DOUBT_CODES = ("mirror", "order", "proportions", "symmetry", "views", "confidence", "hint")
+DOUBT_CODES = ("mirror", "order", "proportions", "lips", "symmetry", "views", "confidence",
+               "hint")
 
 
 @cache
@@ -189,6 +190,18 @@ VIEW_SPREAD_SHARE = 0.25
 CONFIDENCE_LIMIT = 0.45
 
 
+#: The lips' points run between the mouth corners, in front of them: a lip point (2.2-2.9,
+#: 8.1, 8.2, 8.5-8.10) more than this many ES0 outside the corners (across the face) or behind
+#: them (along its depth) is not on the lips. Corpus, goat, Suzannes, assimp's mannequin and
+#: Sydney: at most 0.07 outside and 0.10 behind; the Wuson bison's lips traced along its
+#: open snout's gape: 0.47 outside, 1.31 behind (on its cheeks).
+LIP_SPAN_LIMIT = 0.3
+
+#: The lips' points that :func:`_check_lips` looks at.
+LIP_POINTS = ("2.2", "2.3", "2.4", "2.5", "2.6", "2.7", "2.8", "2.9", "8.1", "8.2", "8.5",
+              "8.6", "8.7", "8.8", "8.9", "8.10")
+
+
 def check_labelling(
     rig: Mapping,
     *,
@@ -209,7 +222,8 @@ def check_labelling(
     points = face_points(rig)
     ids = set(landmark_points(rig))
     doubts: list[Doubt] = []
-    for check in (_check_order, _check_mirror, _check_proportions, _check_confidence):
+    for check in (_check_order, _check_mirror, _check_proportions, _check_lips,
+                  _check_confidence):
         doubt = check(rig, points, ids)
         if doubt is not None:
             doubts.append(doubt)
@@ -288,6 +302,29 @@ def _check_proportions(rig: Mapping, p: Mapping[str, np.ndarray], ids: set[str]
         f"{key}/ES0 = {r:.2f} (expected {lo:g}-{hi:g})" if hi is not None else
         f"the nose tip {r:.2f} of the way down from the eyes to the mouth (expected at least "
         f"{lo:g}: a nose tip this high is on the brow)" for key, r, lo, hi in off), fdps)
+
+
+def lips_off_corners(p: Mapping[str, np.ndarray]) -> dict[str, float]:
+    """How far each lip point (:data:`LIP_POINTS`) lies outside the mouth corners 8.3/8.4
+    across the face (x) or behind them (-z), the larger, ES0 (``p`` from :func:`face_points`:
+    face frame in ES0); empty without the corners."""
+    if not {"8.3", "8.4"} <= set(p):
+        return {}
+    low, high = sorted((p["8.3"][0], p["8.4"][0]))
+    depth = 0.5 * (p["8.3"][2] + p["8.4"][2])
+    return {i: float(max(low - p[i][0], p[i][0] - high, depth - p[i][2]))
+            for i in LIP_POINTS if i in p}
+
+
+def _check_lips(rig: Mapping, p: Mapping[str, np.ndarray], ids: set[str]) -> Doubt | None:
+    off = {i: v for i, v in lips_off_corners(p).items() if v > LIP_SPAN_LIMIT}
+    if not off:
+        return None
+    fdps = tuple(sorted(off, key=_sort_key))
+    worst = max(off, key=off.get)
+    return Doubt("lips", f"lip points lie outside or behind the mouth corners (worst {worst} "
+                 f"{off[worst]:.2f} ES0 > {LIP_SPAN_LIMIT}): the lips are not between them: "
+                 + " ".join(fdps), fdps)
 
 
 def nose_tip_drop(p: Mapping[str, np.ndarray]) -> float | None:
