@@ -99,12 +99,46 @@ def test_the_horned_dwarf_says_it_cannot_label(tmp_path, capsys):
     assert "no face found" in err
 
 
+#: Points picked by eye on renders of the converted bison (``OBJ/WusonOBJ.obj``: +Y up, the
+#: face toward -Z, a whole body; mesh units, ES about 0.29): the eyes the middles of the
+#: sockets' rings in a side view (mirrored), the nose tip the snout's most forward point in the
+#: side view, the mouth's corners the back ends of its open gape; the eyes are put on the surface
+#: by a ray from in front (+Z) in the test, as the hints are.
+BISON_PICKED = {"right_eye": [0.146, 0.917, -1.342], "left_eye": [-0.146, 0.917, -1.342],
+                "nose_tip": [0.0, 0.666, -1.619], "right_mouth_corner": [0.13, 0.65, -1.30],
+                "left_mouth_corner": [-0.13, 0.65, -1.30]}
+
+
 @pytest.mark.slow
 def test_the_bison_says_it_cannot_label(tmp_path, capsys):
     """The Wuson bison (``OBJ/WusonOBJ.obj``, whole body, untextured): the landmark model sees
-    no face in any look or orientation, and the one set of five points its shape gives is
-    doubted (ENS0/ES0 5.5: its "eyes" are not its eyes): exit 2, no rig, never exit 0."""
-    mesh = _converted(tmp_path, "OBJ/WusonOBJ.obj")
-    status, rig, err = _label(mesh, capsys)
+    no face in any look or orientation. The shape's first set of five points is its face (the
+    eyes in their sockets, the nose tip on the snout's front, the mouth's corners at the back
+    of its open gape: within 0.15 ES of the points picked by eye, a third of the eye sockets'
+    width; the tail, tried first before MOUTH_REACH, was 7.3 ES away), but the lips traced
+    along the gape end on its cheeks and the self-check doubts them (``lips``): exit 2, no
+    rig, never exit 0."""
+    from autofdp.geometry.normals import vertex_normals
+    from autofdp.io.mesh import load_mesh
+    from autofdp.label.geometry_hints import shape_hint_sets
+    from autofdp.render.raycast import SurfaceCaster
+    from autofdp.render.shading import ambient_occlusion
+
+    mesh_path = _converted(tmp_path, "OBJ/WusonOBJ.obj")
+    mesh = load_mesh(mesh_path)
+    vertices, faces = np.asarray(mesh.vertices, float), mesh.surface.faces
+    sets = shape_hint_sets(vertices, faces, vertex_normals(vertices, faces),
+                           ambient_occlusion(vertices, faces), SurfaceCaster(vertices, faces))
+    assert sets
+    caster = SurfaceCaster(vertices, faces)
+    picks = dict(BISON_PICKED)
+    for name in ("right_eye", "left_eye"):
+        origin = np.array([[*picks[name][:2], -3.0]])
+        picks[name] = caster.cast(origin, np.array([[0.0, 0.0, 1.0]])).point[0]
+    es = np.linalg.norm(np.subtract(picks["left_eye"], picks["right_eye"]))
+    for name, picked in picks.items():
+        gap = np.linalg.norm(sets[0].points[name] - picked) / es
+        assert gap < 0.15, (name, gap)
+    status, rig, err = _label(mesh_path, capsys)
     assert status == 2, (status, rig and rig["labelling"]["doubts"])
     assert "no face found" in err

@@ -193,3 +193,15 @@ def test_pocket_corners_are_the_pockets_bottom_back_ends_mirrored():
     # The right pocket's bottom-back vertex (-0.30, -0.50, 0.40), averaged with the left's
     # (0.31, -0.50, 0.40) mirrored; not the lowest vertex (-0.28, -0.52, 0.60), in front.
     assert corners[0] == pytest.approx([-0.305, -0.50, 0.40])
+
+
+def test_a_snout_gape_behind_the_nose_tip_is_a_mouth_and_a_neck_crease_is_not():
+    """Mouth corners behind the nose tip at about its height are a snout's gape (the bison's:
+    0.29 ES below the tip, 1.03 behind it); below it by more than GAPE_DROP they are not (the
+    goat's neck crease, 1.1-1.4 below), nor in front of it."""
+    layout = gh.FaceLayout(np.array([0.0, 1.0, 0.0]), np.array([0.0, 0.0, 1.0]),
+                           np.array([1.0, 0.0, 0.0]))
+    tip = np.array([0.0, 0.0, 1.0])
+    assert gh._snout_gape(tip, np.array([0.0, -0.29, 1.0 - 1.03]), layout, 1.0)
+    assert not gh._snout_gape(tip, np.array([0.0, -1.1, 1.0 - 0.3]), layout, 1.0)
+    assert not gh._snout_gape(tip, np.array([0.0, -0.2, 1.2]), layout, 1.0)

@@ -364,3 +364,17 @@ def test_goat_labels_from_its_shape(tmp_path, capsys):
     # With --auto-orient, the same points.
     turned = rigs[("--auto-orient",)]["fdp"]
     assert max(np.linalg.norm(at[f] - turned[f]["position"]) for f in at) < 1e-3 * es
+
+
+def test_lips_behind_the_mouth_corners_are_doubted():
+    """The bundled face's outer upper-lip points moved 0.6 ES0 back from the corners (as the
+    bison's lips traced along its open snout's gape went, 1.31 behind them, on its cheeks):
+    a ``lips`` doubt naming them; the face as labelled has none (its lips at most 0.1 ES0
+    behind the corners)."""
+    _, rig = labelled("fixture")
+    p = selfcheck.face_points(rig)
+    assert max(selfcheck.lips_off_corners(p).values()) < 0.1
+    moved = _moved(rig, lambda fdp, q: q - [0.0, 0.0, 0.6] if fdp in ("8.5", "8.6") else q)
+    doubts = check_labelling(moved)
+    assert [d.code for d in doubts] == ["lips"], doubts
+    assert set(doubts[0].fdps) == {"8.5", "8.6"}
