@@ -105,3 +105,22 @@ def test_lids_correlate(ict_sides):
     truth, take = ict_sides
     for fap in (19, 20):
         assert _r(take.values[:, fap], truth.values[:, fap]) > 0.8
+
+
+def test_the_videos_draw_brows_on_the_brows():
+    # The corpus heads are bald skin; the round-trip videos draw brows along the rig's brow
+    # points, as a camera sees a performer's (on the bald heads the landmark model moved a brow
+    # as one piece with the inner brow). The drawn brow covers each brow point and none of the
+    # eye's points below it.
+    import capture_clips
+
+    mesh, labels = labelled("ict")
+    vertices = np.asarray(mesh.vertices, float)
+    mask = capture_clips.brow_mask(vertices, labels)
+    fdp = labels["fdp"]
+    for brow in ("4.1", "4.2", "4.3", "4.4", "4.5", "4.6"):
+        assert mask[fdp[brow]["vertex"]], brow
+    for eye in ("3.1", "3.2", "3.5", "3.6", "3.7", "3.8", "3.11", "3.12"):
+        assert not mask[fdp[eye]["vertex"]], eye
+    # a brow's band, not the forehead: a few hundred of ICT's 26,719 vertices
+    assert 0 < mask.sum() < 0.05 * len(vertices)
