@@ -12,6 +12,7 @@ from collections.abc import Callable, Mapping
 import numpy as np
 import scipy.sparse as sp
 
+from autofdp.geometry.components import neighbour_mean
 from autofdp.rig import facedeftable, rotations
 from autofdp.rig.falloff import DEFAULT_FALLOFF
 from autofdp.rig.regions import Region, RegionBuilder
@@ -129,14 +130,7 @@ def part_follow_matrix(parts: np.ndarray, skin: np.ndarray, faces: np.ndarray,
     start = sp.csr_matrix((np.ones(a), (np.arange(a), skin)), shape=(a, n_vertices))
     if a == 0:
         return start
-    local = np.full(n_vertices, -1, np.int64)
-    local[parts] = np.arange(a)
-    edges = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
-    edges = local[edges]
-    edges = edges[(edges >= 0).all(axis=1)]
-    adjacency = sp.coo_matrix((np.ones(len(edges)), (edges[:, 0], edges[:, 1])), shape=(a, a))
-    adjacency = ((adjacency + adjacency.T + sp.identity(a)) > 0).astype(np.float64).tocsr()
-    step = sp.diags(1.0 / np.asarray(adjacency.sum(axis=1)).ravel()) @ adjacency
+    step = neighbour_mean(faces, parts, n_vertices)
     follow = start
     for _ in range(PART_SMOOTHING):
         follow = (step @ follow).tocsr()

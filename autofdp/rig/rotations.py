@@ -31,6 +31,7 @@ import numpy as np
 from scipy.sparse import csgraph
 
 from autofdp.fapu import AU, FaceFrame
+from autofdp.geometry.components import neighbour_mean
 from autofdp.geometry.harmonic import harmonic_fill
 from autofdp.resources import fap_table
 from autofdp.rig.falloff import falloff_weights, smoothstep
@@ -193,16 +194,9 @@ def mouth_part_weights(builder: RegionBuilder, labels: np.ndarray, skin: int,
         own = np.flatnonzero(labels == part)
         _, nearest = tree.query(builder.vertices[own])
         value = jaw_side[nearest]
-        local = np.full(len(labels), -1, np.int64)
-        local[own] = np.arange(len(own))
-        edges = local[np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])]
-        edges = edges[(edges >= 0).all(axis=1)]
-        count = np.bincount(edges.ravel(), minlength=len(own)) + 1.0
+        step = neighbour_mean(faces, own, len(labels))
         for _ in range(SOFT_PART_SMOOTHING):
-            total = value.copy()
-            np.add.at(total, edges[:, 0], value[edges[:, 1]])
-            np.add.at(total, edges[:, 1], value[edges[:, 0]])
-            value = total / count
+            value = step @ value
         w[own] = value
     return ids, w[ids]
 
