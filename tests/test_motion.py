@@ -336,3 +336,25 @@ def test_ict_teeth_are_rigid_top_with_the_skull_bottom_with_the_jaw():
     # Half stay (the top row), half turn (the bottom row), and the top row is the higher.
     assert len(still) >= 14 and len(turned) >= 14, (len(still), len(turned))
     assert np.mean(still) > np.mean(turned) + 0.1 * corners
+
+
+@pytest.mark.parametrize("fap", [14, 15, 16, 17])
+def test_a_sliding_lip_drags_the_closed_lips_other_edge(fap):
+    # The MediaPipe face's mouth is closed: triangles join the lips' edges. When the jaw thrust
+    # or shifted, or a lip was pushed, the other lip's edge stayed still beside the moving one
+    # (the motion check's rule: a vertex moving < 20 % of its neighbours' mean where that mean
+    # is > 30 % of the largest motion; 19 such vertices over these four FAPs). Its edge now goes
+    # LIP_DRAG of the way, and the driven lip's point still moves exactly by the value.
+    mesh, rig, deformer = rigged("canonical")
+    faces = mesh.faces
+    n = len(mesh.vertices)
+    edges = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
+    mean = np.zeros(n)
+    count = np.zeros(n)
+    motion = np.linalg.norm(_move(deformer, fap, 512), axis=1)
+    for a, b in ((edges[:, 0], edges[:, 1]), (edges[:, 1], edges[:, 0])):
+        np.add.at(mean, a, motion[b])
+        np.add.at(count, a, 1.0)
+    mean /= np.maximum(count, 1.0)
+    pinned = (mean > 0.3 * motion.max()) & (motion < 0.2 * mean)
+    assert not pinned.any(), np.flatnonzero(pinned)

@@ -15,7 +15,7 @@ import scipy.sparse as sp
 from autofdp.geometry.components import neighbour_mean
 from autofdp.rig import facedeftable, rotations
 from autofdp.rig.falloff import DEFAULT_FALLOFF
-from autofdp.rig.regions import Region, RegionBuilder
+from autofdp.rig.regions import Barrier, Region, RegionBuilder
 
 # -- rig serialisation --------------------------------------------------------------------------
 
@@ -350,6 +350,50 @@ def carry_parts(builder: RegionBuilder, rots: Mapping):
     return carry
 
 
+#: The FAPs that slide one lip along the other: the jaw's thrust and shift, the lips' pushes.
+SLIDING_FAPS = (14, 15, 16, 17)
+#: The share of the driven lip's slide that the other lip's edge takes where the two touch.
+LIP_DRAG = 0.3
+
+
+def sticky_lips(tables: Mapping[int, facedeftable.FaceDefTable], lips: Barrier) -> None:
+    """Where the lips are joined by triangles, a sliding lip drags the other's edge (in place).
+
+    A mesh with a closed mouth (the MediaPipe face, the bundled face) joins the lips' edges by
+    the triangles the cut separates (``lips.cut_edges``: an upper-lip vertex and the lower-lip
+    vertex it touches). A closed mouth's lips are in contact: when the jaw thrusts or shifts or
+    one lip is pushed forward, the other's edge goes :data:`LIP_DRAG` of the way with it, not
+    none (a still row beside a moving one), while the driven lip moves as its table says. Lips
+    that part (opening, raising, lowering) pull apart and drag nothing.
+    """
+    if len(lips.cut_edges) == 0:
+        return
+    upper, lower = lips.cut_edges[:, 0], lips.cut_edges[:, 1]
+    n = int(max(upper.max(), lower.max())) + 1
+    for fap in SLIDING_FAPS:
+        table = tables.get(fap)
+        if table is None:
+            continue
+        size = max(n, int(table.vertices.max()) + 1)
+        motion = np.zeros((size, 3))
+        motion[table.vertices] = table.motion
+        drag = np.zeros((size, 3))
+        count = np.zeros(size)
+        for mine, other in ((upper, lower), (lower, upper)):
+            np.add.at(drag, mine, motion[other])
+            np.add.at(count, mine, 1.0)
+        touched = np.flatnonzero(count > 0)
+        drag = LIP_DRAG * drag[touched] / count[touched, None]
+        larger = np.linalg.norm(drag, axis=1) > np.linalg.norm(motion[touched], axis=1)
+        moved = touched[larger]
+        if len(moved) == 0:
+            continue
+        motion[moved] = drag[larger]
+        new = np.setdiff1d(moved, table.vertices)
+        table.vertices = np.concatenate([table.vertices, new])
+        table.motion = motion[table.vertices]
+
+
 def make_tables(builder: RegionBuilder, rig: Mapping, regions: Mapping, rots: Mapping,
                 carry) -> dict[int, facedeftable.FaceDefTable]:
     """Every FaceDefTable from the (stored) regions: blended, the jaw's bone, carried parts.
@@ -359,6 +403,9 @@ def make_tables(builder: RegionBuilder, rig: Mapping, regions: Mapping, rots: Ma
     exclude = {int(k) for k in rots if k != "notes"}
     tables = facedeftable.build_tables(regions, rig, exclude=exclude, normals=builder.normals)
     jaw_carries(tables, rots, builder.frame)
+    for barrier in builder.barriers:
+        if barrier.name == "lips":
+            sticky_lips(tables, barrier)
     eyeball_tables(tables, rots, rig, builder.vertices)
     carry(tables, None)
     return tables
