@@ -205,8 +205,8 @@ def choose_orientation(
                         found[k] = replace(found[k], box=box)
             # A whole view of a body can score 0.5 on its torso; only a face the landmark
             # model confirms surely ends the search: MakeHuman's whole body upside down was
-            # "confirmed" at 0.31 (a nose barely before the eyes), and its face, small in
-            # the right way up, was never looked for.
+            # "confirmed" weakly (a nose barely before the eyes), and its face, small in the
+            # right way up, was never looked for.
             logger.debug("orientation stage (small faces %s): detector %s, facing %s", small_faces,
                          np.round(scores, 2), np.round(facing, 2))
             if facing.max() >= CONFIRMED_FACING:
