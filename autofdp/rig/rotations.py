@@ -146,6 +146,8 @@ def mouth_parts(builder: RegionBuilder, labels: np.ndarray, skin: int) -> np.nda
 #: A part inside the mouth larger than this many times the median one is soft tissue (the
 #: gums and tongue as one mesh), not a tooth: it is split vertex by vertex.
 SOFT_PART_SIZE = 5.0
+#: Fewer parts than this inside the mouth keep the mandible's fade: teeth come in rows.
+MIN_DENTITION = 3
 #: Rounds of averaging over a soft part's own edges between its upper and lower halves.
 SOFT_PART_SMOOTHING = 8
 
@@ -162,7 +164,7 @@ def mouth_part_weights(builder: RegionBuilder, labels: np.ndarray, skin: int,
     mesh, :data:`SOFT_PART_SIZE`) takes, vertex by vertex, the weight of the nearest tooth,
     averaged over its own edges (:data:`SOFT_PART_SMOOTHING` rounds) where its top and bottom
     halves meet: the bottom gums and the tongue go with the bottom teeth, the top gums stay.
-    Without teeth every part keeps the fade.
+    Without teeth (fewer than :data:`MIN_DENTITION` parts) every part keeps the fade.
 
     Returns
     -------
@@ -176,6 +178,10 @@ def mouth_part_weights(builder: RegionBuilder, labels: np.ndarray, skin: int,
     parts = mouth_parts(builder, labels, skin)
     if len(parts) == 0:
         return np.zeros(0, np.int64), np.zeros(0)
+    if len(parts) < MIN_DENTITION:
+        # One or two parts (a mouth bag, a tongue) are no dentition to tell the jaws apart by.
+        ids = np.flatnonzero(np.isin(labels, parts))
+        return ids, np.asarray(plane_weights, float)[ids]
     counts = np.bincount(labels)
     sizes = counts[parts]
     soft = sizes > SOFT_PART_SIZE * np.median(sizes)
