@@ -143,6 +143,17 @@ def carry_attached_parts(tables: Mapping[int, facedeftable.FaceDefTable], rots: 
 
     ``follow`` is :func:`part_follow_matrix`'s: a part vertex's motion factors (tables) and
     lid weights (rotations) are the mean of its skin vertices' by those shares.
+
+    Parameters
+    ----------
+    tables : mapping of int to FaceDefTable
+        Changed in place: each gains the rows of the part vertices its skin rows reach.
+    rots : dict
+        The rotations; the lids' entries gain the part vertices' weights.
+    parts : (a,) int
+        Part vertex ids, file order.
+    follow : csr_matrix, (a, n)
+        :func:`part_follow_matrix`.
     """
     if len(parts) == 0:
         return
@@ -365,6 +376,14 @@ def sticky_lips(tables: Mapping[int, facedeftable.FaceDefTable], lips: Barrier) 
     one lip is pushed forward, the other's edge goes :data:`LIP_DRAG` of the way with it, not
     none (a still row beside a moving one), while the driven lip moves as its table says. Lips
     that part (opening, raising, lowering) pull apart and drag nothing.
+
+    Parameters
+    ----------
+    tables : mapping of int to FaceDefTable
+        The rig's tables, changed in place (:data:`SLIDING_FAPS` only).
+    lips : Barrier
+        The lips' barrier (its ``cut_edges``: an upper-lip vertex and the lower-lip vertex it
+        is joined to, file order).
     """
     if len(lips.cut_edges) == 0:
         return

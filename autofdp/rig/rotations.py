@@ -116,7 +116,15 @@ def mouth_parts(builder: RegionBuilder, labels: np.ndarray, skin: int) -> np.nda
 
     Behind the lips, between the mouth corners (with a fifth to spare), above the chin and
     below the top lip by less than half the mouth's width (the top molars' crowns and gums sit
-    that high).
+    that high); parts drawn as surfaces only.
+
+    Parameters
+    ----------
+    builder : RegionBuilder
+    labels : (n,) int
+        Connected part of each vertex (:func:`components`).
+    skin : int
+        The skin's part (never inside).
 
     Returns
     -------
@@ -165,6 +173,16 @@ def mouth_part_weights(builder: RegionBuilder, labels: np.ndarray, skin: int,
     averaged over its own edges (:data:`SOFT_PART_SMOOTHING` rounds) where its top and bottom
     halves meet: the bottom gums and the tongue go with the bottom teeth, the top gums stay.
     Without teeth (fewer than :data:`MIN_DENTITION` parts) every part keeps the fade.
+
+    Parameters
+    ----------
+    builder : RegionBuilder
+    labels : (n,) int
+        Connected part of each vertex (:func:`components`).
+    skin : int
+        The skin's part.
+    plane_weights : (n,) float
+        The mandible's weights across its plane, file order.
 
     Returns
     -------
