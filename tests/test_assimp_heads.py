@@ -108,6 +108,11 @@ BISON_PICKED = {"right_eye": [0.146, 0.917, -1.342], "left_eye": [-0.146, 0.917,
                 "nose_tip": [0.0, 0.666, -1.619], "right_mouth_corner": [0.13, 0.65, -1.30],
                 "left_mouth_corner": [-0.13, 0.65, -1.30]}
 
+#: Where the muzzle's lower front edge (the upper lip of its gape) crosses the midline on the
+#: converted bison (mesh units): the column trace's 8.1, checked by eye on close-up renders
+#: (front, side and below) to sit on that edge, not picked independently of the code.
+BISON_UPPER_LIP = [0.0, 0.58, -1.476]
+
 
 @pytest.mark.slow
 def test_the_bison_says_it_cannot_label(tmp_path, capsys):
@@ -115,9 +120,12 @@ def test_the_bison_says_it_cannot_label(tmp_path, capsys):
     no face in any look or orientation. The shape's first set of five points is its face (the
     eyes in their sockets, the nose tip on the snout's front, the mouth's corners at the back
     of its open gape: within 0.15 ES of the points picked by eye, a third of the eye sockets'
-    width; the tail, tried first before MOUTH_REACH, was 7.3 ES away), but the lips traced
-    along the gape end on its cheeks and the self-check doubts them (``lips``): exit 2, no
-    rig, never exit 0."""
+    width; the tail, tried first before MOUTH_REACH, was 7.3 ES away). Its lips, which the
+    sweep traced onto the cheeks (``lips`` doubt, 1.31 ES0 behind the corners), are traced in
+    columns seen from in front: the upper lip's middle 8.1 on the muzzle's lower front edge
+    (within 0.15 ES of :data:`BISON_UPPER_LIP`; the sweep put it 0.83 ES away, behind the corners). The ears still
+    land on its shoulders and the self-check doubts them (``ears``): exit 2, no rig, never
+    exit 0."""
     from autofdp.geometry.normals import vertex_normals
     from autofdp.io.mesh import load_mesh
     from autofdp.label.geometry_hints import shape_hint_sets
@@ -139,6 +147,15 @@ def test_the_bison_says_it_cannot_label(tmp_path, capsys):
     for name, picked in picks.items():
         gap = np.linalg.norm(sets[0].points[name] - picked) / es
         assert gap < 0.15, (name, gap)
+    from autofdp.label import labeller
+
+    options = labeller.LabelOptions(hints=sets[0].points, hint_source="the shape")
+    shaped = labeller._label_with_hints(mesh, labeller.LandmarkDetector(), options,
+                                        labeller._Stage(options), from_shape=True)
+    upper_lip = np.asarray(shaped["fdp"]["8.1"]["position"])
+    assert np.linalg.norm(upper_lip - BISON_UPPER_LIP) / es < 0.15, upper_lip
+    assert [d["code"] for d in shaped["labelling"]["doubts"]] == ["ears"], \
+        shaped["labelling"]["doubts"]
     status, rig, err = _label(mesh_path, capsys)
     assert status == 2, (status, rig and rig["labelling"]["doubts"])
     assert "no face found" in err

@@ -378,3 +378,16 @@ def test_lips_behind_the_mouth_corners_are_doubted():
     doubts = check_labelling(moved)
     assert [d.code for d in doubts] == ["lips"], doubts
     assert set(doubts[0].fdps) == {"8.5", "8.6"}
+
+
+def test_ears_beyond_the_head_are_doubted():
+    """ICT's ear lobes moved 1.5 ES0 farther back (as the Wuson bison's ear search went, onto
+    its shoulders, 2.58-3.22 ES0 from the pupils): an ``ears`` doubt naming them; as labelled
+    ICT has none (its ears at most 2.01 ES0 from the nearer pupil)."""
+    _, rig = labelled("ict")
+    p = selfcheck.face_points(rig)
+    assert max(selfcheck.ears_from_pupils(p).values()) < 2.2
+    moved = _moved(rig, lambda fdp, q: q - [0.0, 0.0, 1.5] if fdp in ("10.5", "10.6") else q)
+    doubts = check_labelling(moved)
+    assert [d.code for d in doubts] == ["ears"], doubts
+    assert set(doubts[0].fdps) == {"10.5", "10.6"}

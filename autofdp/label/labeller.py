@@ -52,6 +52,7 @@ from autofdp.label.orient import MIN_FACE_SCORE, choose_orientation, find_face_b
 from autofdp.label.refine import cast_in_face_frame, refine_on_geometry
 from autofdp.label.scene import LabelScene
 from autofdp.label.selfcheck import (
+    LIP_SPAN_LIMIT,
     Doubt,
     check_labelling,
     face_points,
@@ -59,6 +60,7 @@ from autofdp.label.selfcheck import (
     head_asymmetry,
     hint_doubt,
     landmark_points,
+    lips_off_corners,
     mirror_images,
     plane_of_symmetry,
 )
@@ -488,18 +490,46 @@ def _lips_on_the_slit(scene: LabelScene, estimates: dict[str, FdpEstimate], hint
     midline_x = float(hints[:2, 0].mean())
     guess[0] = midline_x
     guess = scene.caster.closest(guess[None])[0][0]
-    line = trace_lip_line(scene.caster, corners[0], corners[1], guess, es)
-    if line.depth[len(line.depth) // 2] <= 0:
+    points = _traced_lips(scene.caster, corners, guess, es, None)
+    if points is not None and max(_lips_off(points, corners, es).values()) > LIP_SPAN_LIMIT:
+        # The sweep's rays from the side met the cheeks before the slit (a gape set back
+        # under a snout's cheeks): the slit seen from in front, if it lies between the corners.
+        columns = _traced_lips(scene.caster, corners, guess, es, forward)
+        if columns is not None and max(_lips_off(columns, corners, es).values()) \
+                <= LIP_SPAN_LIMIT:
+            points = columns
+    if points is None:
         return 0
-    points = lip_fdps(line)
-    if not points["8.1"][1] > points["8.2"][1] or points["2.2"][1] < points["2.3"][1]:
-        return 0  # the probes read no lips above and below a slit (a round hole): keep them
     for fdp, p in points.items():
         if fdp in estimates:
             estimates[fdp].point = p
             estimates[fdp].method = "template+lip_line"
     _snout_midline(scene, estimates, midline_x, es)
     return len(points)
+
+
+def _traced_lips(caster: SurfaceCaster, corners: np.ndarray, guess: np.ndarray, es: float,
+                 front: np.ndarray | None) -> dict[str, np.ndarray] | None:
+    """The lip points ``{fdp: (3,)}`` (working frame) of the slit traced between the mouth
+    ``corners (2, 3)`` (:func:`trace_lip_line`, swept or, with ``front``, in columns seen
+    from in front), or None when its middle shows no slit or no lips above and below it (a
+    round hole)."""
+    line = trace_lip_line(caster, corners[0], corners[1], guess, es, front)
+    if line.depth[len(line.depth) // 2] <= 0:
+        return None
+    points = lip_fdps(line)
+    if not points["8.1"][1] > points["8.2"][1] or points["2.2"][1] < points["2.3"][1]:
+        return None
+    return points
+
+
+def _lips_off(points: dict[str, np.ndarray], corners: np.ndarray, es: float
+              ) -> dict[str, float]:
+    """How far (ES) each lip point of ``points`` (working frame) lies outside the mouth
+    ``corners (2, 3)`` or behind them (:func:`autofdp.label.selfcheck.lips_off_corners`)."""
+    scaled = {fdp: p / es for fdp, p in points.items()}
+    scaled["8.4"], scaled["8.3"] = corners[0] / es, corners[1] / es
+    return lips_off_corners(scaled)
 
 
 def _snout_midline(scene: LabelScene, estimates: dict[str, FdpEstimate], midline_x: float,

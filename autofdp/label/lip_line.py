@@ -130,16 +130,25 @@ def sweep_directions(right: np.ndarray, forward: np.ndarray, count: int) -> np.n
     return np.cos(angle) * right + np.sin(angle) * forward
 
 
-def probe(caster: SurfaceCaster, centre: np.ndarray, directions: np.ndarray,
+def column_starts(right_corner: np.ndarray, left_corner: np.ndarray, front: np.ndarray,
+                  count: int, es: float) -> np.ndarray:
+    """Starts ``(count, 3)`` of rays along ``-front`` (unit ``(3,)``), three eye distances
+    ``es`` in front of the segment from ``right_corner`` to ``left_corner`` (``(3,)`` each),
+    at the fractions ``(1 - cos a) / 2`` of it for ``count`` angles ``a`` evenly from 0 to pi
+    (closer together by the corners, where the slit turns back, as the sweep's are)."""
+    fraction = 0.5 * (1.0 - np.cos(np.linspace(0.0, np.pi, count)))[:, None]
+    return right_corner + fraction * (left_corner - right_corner) + front * (3.0 * es)
+
+
+def probe(caster: SurfaceCaster, starts: np.ndarray, directions: np.ndarray,
           across: np.ndarray, offsets: np.ndarray, es: float) -> tuple[list[Probe | None],
                                                                       np.ndarray]:
-    """Probe across the mouth along each sweep direction: rays from outside toward the
-    mouth's ``centre``, their starts ``offsets (k,)`` along ``across`` (up the face) plus
-    the probe's spread. Returns the probes (positions relative to each offset) and the
-    rays' depths ``(k, r)`` from their starts."""
+    """Probe across the mouth along each direction ``(k, 3)``: rays from ``starts (k, 3)``
+    outside the mouth, moved ``offsets (k,)`` along ``across`` (up the face) plus the probe's
+    spread. Returns the probes (positions relative to each offset) and the rays' depths
+    ``(k, r)`` from their starts."""
     s = np.linspace(-PROBE_HALF_WIDTH, PROBE_HALF_WIDTH, PROBE_RAYS) * es
-    origins = (centre + directions[:, None] * (3.0 * es)
-               + across * (offsets[:, None, None] + s[None, :, None]))
+    origins = starts[:, None] + across * (offsets[:, None, None] + s[None, :, None])
     rays = np.repeat(-directions[:, None], PROBE_RAYS, axis=1)
     hits = caster.cast(origins.reshape(-1, 3), np.ascontiguousarray(rays.reshape(-1, 3)))
     depth = np.where(hits.hit, hits.distance, np.inf).reshape(len(directions), PROBE_RAYS)
@@ -150,17 +159,18 @@ def probe(caster: SurfaceCaster, centre: np.ndarray, directions: np.ndarray,
     return [read_probe(s, upper_hull_gap(s, -d), es) for d in depth], depth
 
 
-def _cast_at(caster: SurfaceCaster, centre: np.ndarray, directions: np.ndarray,
+def _cast_at(caster: SurfaceCaster, starts: np.ndarray, directions: np.ndarray,
              across: np.ndarray, offsets: np.ndarray, es: float) -> np.ndarray:
-    """Where the sweep rays at ``offsets (k,)`` along ``across`` meet the surface ``(k, 3)``
-    (a ray that meets nothing: its point nearest the centre)."""
-    origins = centre + directions * (3.0 * es) + np.outer(offsets, across)
+    """Where the rays from ``starts (k, 3)`` moved ``offsets (k,)`` along ``across`` meet
+    the surface ``(k, 3)`` (a ray that meets nothing: its point three eye distances ``es``
+    in, by the mouth)."""
+    origins = starts + np.outer(offsets, across)
     hits = caster.cast(origins, np.ascontiguousarray(-directions))
     return np.where(hits.hit[:, None], hits.point, origins - directions * (3.0 * es))
 
 
 def trace_lip_line(caster: SurfaceCaster, right_corner: np.ndarray, left_corner: np.ndarray,
-                   middle: np.ndarray, es: float) -> LipLine:
+                   middle: np.ndarray, es: float, front: np.ndarray | None = None) -> LipLine:
     """The mouth's slit from ``right_corner`` round the front to ``left_corner``, all
     ``(3,)``; ``middle`` is a first guess at its midline point (on the surface).
 
@@ -169,6 +179,11 @@ def trace_lip_line(caster: SurfaceCaster, right_corner: np.ndarray, left_corner:
     plane is moved to its probe's slit middle (the moves smoothed along the line and made
     symmetric), :data:`ITERATIONS` times; the last probes give the lips' edges, and the line
     runs half way between the inner ones. The corners stay where they are given.
+
+    With ``front (3,)`` (unit, the way the face looks) the rays are not a sweep but parallel
+    columns along ``-front``, spaced across the mouth from corner to corner as the sweep's
+    angles are (:func:`column_starts`): a gape set back under a snout's cheeks, which rays
+    from the side meet before the slit, seen from in front.
     """
     right_corner, left_corner = np.asarray(right_corner, float), np.asarray(left_corner, float)
     centre = 0.5 * (right_corner + left_corner)
@@ -180,29 +195,41 @@ def trace_lip_line(caster: SurfaceCaster, right_corner: np.ndarray, left_corner:
     across = np.cross(right, forward)
     across *= 1.0 if across[1] >= 0 else -1.0
     count = 2 * HALF_SAMPLES + 1
-    directions = sweep_directions(right, forward, count)
+    if front is None:
+        directions = sweep_directions(right, forward, count)
+        starts = centre + directions * (3.0 * es)
+    else:
+        directions = np.repeat(np.asarray(front, float)[None], count, axis=0)
+        starts = column_starts(right_corner, left_corner, directions[0], count, es)
+        across = np.cross(right, directions[0])  # up the face, square to the columns
+        across /= max(float(np.linalg.norm(across)), 1e-300)
+        across *= 1.0 if across[1] >= 0 else -1.0
     offsets = np.zeros(count)
     for _ in range(ITERATIONS):
-        probes, _ = probe(caster, centre, directions, across, offsets, es)
+        probes, _ = probe(caster, starts, directions, across, offsets, es)
         shift = np.array([0.0 if p is None else p.centre for p in probes])
         offsets += _smooth(0.5 * (shift + shift[::-1]))  # a symmetric mouth
         offsets[[0, -1]] = 0.0
-    probes, _ = probe(caster, centre, directions, across, offsets, es)
+    probes, _ = probe(caster, starts, directions, across, offsets, es)
     found = np.array([p is not None for p in probes])
     depth = np.array([0.0 if p is None else p.depth for p in probes])
 
     def edge(pick) -> np.ndarray:
         values = np.array([0.0 if p is None else pick(p) for p in probes])
         values = 0.5 * (values + values[::-1])
-        points = _cast_at(caster, centre, directions, across, offsets + values, es)
+        points = _cast_at(caster, starts, directions, across, offsets + values, es)
         points[0], points[-1] = right_corner, left_corner
         return points
 
+    # Seen from in front, a gape's lips are edges over the dark mouth: the inner edge's ray
+    # (the last as deep as half the slit) goes in past the lip; the next one out meets it.
+    step = 0.0 if front is None else 2.0 * PROBE_HALF_WIDTH * es / (PROBE_RAYS - 1)
     edges = {name: edge(pick) for name, pick in (
-        ("iu", lambda p: p.inner[0]), ("il", lambda p: p.inner[1]),
-        ("ou", lambda p: p.outer[0]), ("ol", lambda p: p.outer[1]))}
+        ("iu", lambda p: p.inner[0] + step), ("il", lambda p: p.inner[1] - step),
+        ("ou", lambda p: max(p.outer[0], p.inner[0] + step)),
+        ("ol", lambda p: min(p.outer[1], p.inner[1] - step)))}
     line = 0.5 * (edges["iu"] + edges["il"])
-    outline = _cast_at(caster, centre, directions, across, offsets, es)[~found]
+    outline = _cast_at(caster, starts, directions, across, offsets, es)[~found]
     for name in edges:  # where no slit was found, the lips meet on the sweep's outline
         edges[name][~found] = outline
     line[~found] = edges["iu"][~found]

@@ -50,8 +50,8 @@ class Doubt:
 
 
 #: Doubt codes a rig may hold.
-DOUBT_CODES = ("mirror", "order", "proportions", "lips", "symmetry", "views", "confidence",
-               "hint")
+DOUBT_CODES = ("mirror", "order", "proportions", "lips", "ears", "symmetry", "views",
+               "confidence", "hint")
 
 
 @cache
@@ -202,6 +202,16 @@ LIP_POINTS = ("2.2", "2.3", "2.4", "2.5", "2.6", "2.7", "2.8", "2.9", "8.1", "8.
               "8.6", "8.7", "8.8", "8.9", "8.10")
 
 
+#: The ears are on the head: an ear point (10.1-10.10) farther than this many ES0 from the
+#: nearer pupil is beyond it (a whole body's shoulders). Corpus, Suzannes, assimp's mannequin
+#: and Sydney: at most 2.42 (Sydney; ICT 2.01, Lee Perry-Smith 2.27, Suzanne 2.36); the Wuson
+#: bison's ear search, reaching its shoulders: 2.58-3.22.
+EAR_REACH_LIMIT = 2.7
+
+#: The ear points that :func:`_check_ears` looks at.
+EAR_POINTS = tuple(f"10.{k}" for k in range(1, 11))
+
+
 def check_labelling(
     rig: Mapping,
     *,
@@ -222,7 +232,7 @@ def check_labelling(
     points = face_points(rig)
     ids = set(landmark_points(rig))
     doubts: list[Doubt] = []
-    for check in (_check_order, _check_mirror, _check_proportions, _check_lips,
+    for check in (_check_order, _check_mirror, _check_proportions, _check_lips, _check_ears,
                   _check_confidence):
         doubt = check(rig, points, ids)
         if doubt is not None:
@@ -325,6 +335,25 @@ def _check_lips(rig: Mapping, p: Mapping[str, np.ndarray], ids: set[str]) -> Dou
     return Doubt("lips", f"lip points lie outside or behind the mouth corners (worst {worst} "
                  f"{off[worst]:.2f} ES0 > {LIP_SPAN_LIMIT}): the lips are not between them: "
                  + " ".join(fdps), fdps)
+
+
+def ears_from_pupils(p: Mapping[str, np.ndarray]) -> dict[str, float]:
+    """How far each ear point (:data:`EAR_POINTS`) lies from the nearer pupil 3.5/3.6, ES0
+    (``p`` from :func:`face_points`: face frame in ES0); empty without the pupils."""
+    if not {"3.5", "3.6"} <= set(p):
+        return {}
+    pupils = np.stack([p["3.5"], p["3.6"]])
+    return {i: float(np.linalg.norm(pupils - p[i], axis=1).min()) for i in EAR_POINTS if i in p}
+
+
+def _check_ears(rig: Mapping, p: Mapping[str, np.ndarray], ids: set[str]) -> Doubt | None:
+    off = {i: v for i, v in ears_from_pupils(p).items() if v > EAR_REACH_LIMIT}
+    if not off:
+        return None
+    fdps = tuple(sorted(off, key=_sort_key))
+    worst = max(off, key=off.get)
+    return Doubt("ears", f"ear points lie beyond the head (worst {worst} {off[worst]:.2f} ES0 "
+                 f"from the nearer pupil > {EAR_REACH_LIMIT}): " + " ".join(fdps), fdps)
 
 
 def nose_tip_drop(p: Mapping[str, np.ndarray]) -> float | None:
