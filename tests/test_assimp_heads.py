@@ -123,9 +123,9 @@ def test_the_bison_says_it_cannot_label(tmp_path, capsys):
     width; the tail, tried first before MOUTH_REACH, was 7.3 ES away). Its lips, which the
     sweep traced onto the cheeks (``lips`` doubt, 1.31 ES0 behind the corners), are traced in
     columns seen from in front: the upper lip's middle 8.1 on the muzzle's lower front edge
-    (within 0.15 ES of :data:`BISON_UPPER_LIP`; the sweep put it 0.83 ES away, behind the corners). The ears still
-    land on its shoulders and the self-check doubts them (``ears``): exit 2, no rig, never
-    exit 0."""
+    (within 0.15 ES of :data:`BISON_UPPER_LIP`; the sweep put it 0.83 ES away, behind the
+    corners). The ears still land on its shoulders and the self-check doubts them
+    (``ears``): exit 2, no rig, never exit 0."""
     from autofdp.geometry.normals import vertex_normals
     from autofdp.io.mesh import load_mesh
     from autofdp.label.geometry_hints import shape_hint_sets
