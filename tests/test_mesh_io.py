@@ -594,3 +594,44 @@ def test_damaged_files_never_leak_other_exceptions(tmp_path, sphere, ext):
             load_mesh(path)
         except MeshError as exc:
             assert str(path) in str(exc) and "\n" not in str(exc)
+
+
+def test_obj_with_two_textured_materials_draws_both_from_one_atlas(tmp_path):
+    # A head and a body in their own images (assimp's Mr. Fixit): the renderer draws one
+    # texture, which used to be the busiest material's (the head was drawn in the body's
+    # image). Now both images sit side by side and each face's UVs point into its own tile; a
+    # UV the two materials share becomes one row per tile.
+    (tmp_path / "two.obj").write_text(
+        "mtllib two.mtl\nv 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nv 2 0 0\nv 2 1 0\n"
+        "vt 0.25 0.5\nvt 0.75 0.5\nvt 0.75 0.9\nvt 0.25 0.9\n"
+        "usemtl head\nf 1/1 2/2 3/3 4/4\nusemtl body\nf 2/1 5/2 6/3 3/4\n")
+    (tmp_path / "two.mtl").write_text(
+        "newmtl head\nmap_Kd head.png\nnewmtl body\nmap_Kd body.png\n")
+    Image.fromarray(np.full((8, 8, 3), (255, 0, 0), np.uint8)).save(tmp_path / "head.png")
+    Image.fromarray(np.full((16, 32, 3), (0, 0, 255), np.uint8)).save(tmp_path / "body.png")
+    mesh = load_mesh(tmp_path / "two.obj")
+    texture = mesh.texture
+    # the tallest image's height; the head scaled to it (16 x 16), the body as it is (32 x 16)
+    assert texture.shape == (16, 48, 3)
+    assert mesh.uv is not None
+    for face, colour in ((0, (255, 0, 0)), (2, (0, 0, 255))):  # face 0-1 head, 2-3 body
+        for corner in mesh.render_mesh.faces[face]:
+            u, v = mesh.uv[corner]
+            x = min(int(u * texture.shape[1]), texture.shape[1] - 1)
+            y = min(int((1 - v) * texture.shape[0]), texture.shape[0] - 1)
+            assert tuple(texture[y, x]) == colour, (face, u, v)
+
+
+def test_texture_atlas_moves_uvs_into_their_tiles():
+    from autofdp.io.atlas import atlas_uv, texture_atlas
+
+    atlas, spans = texture_atlas([Image.new("RGB", (10, 10)), Image.new("RGB", (20, 5))])
+    assert atlas.size == (50, 10)  # the second scaled to height 10: 40 wide
+    assert np.allclose(spans, [[0.0, 0.2], [0.2, 0.8]])
+    table, corners = atlas_uv(np.array([[0.5, 0.5], [1.5, -0.2]]),
+                              np.array([[0, 1, -1], [0, 1, 1]]), np.array([0, 1]), spans)
+    # the shared UV 0 gives one row per tile; 1.5 / -0.2 are clamped to the tile
+    assert corners[0, 2] == -1
+    assert np.allclose(table[corners[0, 0]], [0.1, 0.5])
+    assert np.allclose(table[corners[1, 0]], [0.2 + 0.4, 0.5])
+    assert np.allclose(table[corners[1, 1]], [1.0, 0.0])

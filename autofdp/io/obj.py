@@ -16,6 +16,7 @@ import numpy as np
 from PIL import Image
 
 from autofdp.errors import MeshError
+from autofdp.io.atlas import atlas_uv, texture_atlas
 from autofdp.io.formats import RawGeometry, find_beside, group_filter, printable
 from autofdp.io.texture import open_image
 
@@ -65,7 +66,23 @@ def read_obj(data: bytes, path: Path, groups: Sequence[str] | None) -> RawGeomet
     corner_uv = ti[corners] if uv_table is not None else None
     face_group = np.asarray(scan.f_group, dtype=np.int64)[polygon]
     face_material = np.asarray(scan.f_material, dtype=np.int64)[polygon]
-    image = _obj_material_image(path, scan, face_material)
+    maps = _used_maps(path, scan, face_material)
+    files = sorted(set(maps.values()))
+    if len(files) > 1 and uv_table is not None and corner_uv is not None:
+        # Several textured materials (a head, a body, the eyes in their own images): one atlas.
+        images = [open_image(file, path, explicit=False) for file in files]
+        if all(im is not None for im in images):
+            atlas, spans = texture_atlas(images)
+            tile_of = np.full(len(scan.materials), -1, np.int64)
+            for material, file in maps.items():
+                tile_of[material] = files.index(file)
+            uv_table, corner_uv = atlas_uv(uv_table, corner_uv, tile_of[face_material], spans)
+            image = atlas
+            logger.info("%s: %d texture images drawn from one atlas", path, len(files))
+        else:
+            image = _obj_material_image(path, scan, face_material)
+    else:
+        image = _obj_material_image(path, scan, face_material)
     colors = None
     if scan.v_color_lines == len(vertices):
         colors = _obj_vertex_colors(scan.v_colors)
@@ -278,6 +295,13 @@ def _obj_vertex_colors(tokens: list[str]) -> np.ndarray | None:
     rgba = np.full((len(rgb), 4), 255, dtype=np.uint8)
     rgba[:, :3] = np.clip(np.round(rgb * scale), 0, 255).astype(np.uint8)
     return rgba
+
+
+def _used_maps(path: Path, scan: _ObjText, face_material: np.ndarray) -> dict[int, Path]:
+    """Material index -> its diffuse map, for the materials some kept face uses."""
+    maps = mtl_diffuse_maps(path, scan.mtllibs) if scan.mtllibs else {}
+    used = np.bincount(face_material, minlength=len(scan.materials))
+    return {i: maps[name] for i, name in enumerate(scan.materials) if name in maps and used[i]}
 
 
 def _obj_material_image(
