@@ -635,3 +635,31 @@ def test_texture_atlas_moves_uvs_into_their_tiles():
     assert np.allclose(table[corners[0, 0]], [0.1, 0.5])
     assert np.allclose(table[corners[1, 0]], [0.2 + 0.4, 0.5])
     assert np.allclose(table[corners[1, 1]], [1.0, 0.0])
+
+
+def test_glb_with_two_textured_primitives_draws_both_from_one_atlas(tmp_path):
+    import trimesh
+
+    def square(x0: float, colour: tuple[int, int, int]) -> trimesh.Trimesh:
+        image = Image.fromarray(np.full((8, 8, 3), colour, np.uint8))
+        uv = np.array([[0.2, 0.2], [0.8, 0.2], [0.8, 0.8], [0.2, 0.8]])
+        visual = trimesh.visual.TextureVisuals(
+            uv=uv, material=trimesh.visual.material.PBRMaterial(baseColorTexture=image))
+        return trimesh.Trimesh([[x0, 0, 0], [x0 + 1, 0, 0], [x0 + 1, 1, 0], [x0, 1, 0]],
+                               [[0, 1, 2], [0, 2, 3]], visual=visual, process=False)
+
+    scene = trimesh.Scene()
+    scene.add_geometry(square(0.0, (255, 0, 0)), geom_name="head", node_name="head")
+    scene.add_geometry(square(2.0, (0, 0, 255)), geom_name="body", node_name="body")
+    scene.export(tmp_path / "two.glb")
+    mesh = load_mesh(tmp_path / "two.glb")
+    texture = mesh.texture
+    assert texture.shape[1] == 2 * texture.shape[0]  # two square images side by side
+    seen = set()
+    for face in range(4):
+        colours = {tuple(texture[min(int((1 - v) * texture.shape[0]), texture.shape[0] - 1),
+                                 min(int(u * texture.shape[1]), texture.shape[1] - 1)])
+                   for u, v in mesh.uv[mesh.render_mesh.faces[face]]}
+        assert len(colours) == 1, (face, colours)
+        seen |= colours
+    assert seen == {(255, 0, 0), (0, 0, 255)}

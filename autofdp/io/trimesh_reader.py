@@ -16,6 +16,7 @@ import trimesh
 from PIL import Image
 
 from autofdp.errors import MeshError
+from autofdp.io.atlas import atlas_uv, texture_atlas
 from autofdp.io.formats import RawGeometry, first_line, group_filter
 
 
@@ -92,7 +93,8 @@ def _merge_parts(
     """Concatenate scene meshes (transforms applied) keeping each one's vertex order."""
     keep_name = group_filter(groups) if groups is not None else (lambda name: True)
     vertices, faces, uvs, colors, face_group, names = [], [], [], [], [], []
-    image = None
+    images: list[Image.Image] = []  # the distinct base-colour images, in scene order
+    face_image = []  # per part's faces: its image's index, -1 for none
     offset = 0
     any_uv = any(_mesh_uv(mesh) is not None for _, mesh, _ in parts)
     for index, (name, mesh, transform) in enumerate(parts):
@@ -112,7 +114,11 @@ def _merge_parts(
         if any_uv:
             uvs.append(uv if uv is not None else np.zeros((len(points), 2)))
         colors.append(_mesh_vertex_colors(mesh, len(points)))
-        image = image if image is not None else _mesh_image(mesh)
+        own = _mesh_image(mesh)
+        if own is not None and all(own is not seen for seen in images):
+            images.append(own)
+        at = next((k for k, seen in enumerate(images) if seen is own), -1)
+        face_image.append(np.full(len(tri), at, dtype=np.int64))
         offset += len(points)
     faces_all = np.concatenate(faces)
     if len(faces_all) == 0 and groups is not None:
@@ -121,10 +127,16 @@ def _merge_parts(
             f"the file's nodes are: {', '.join(names)}"
         )
     uv_table = np.concatenate(uvs) if any_uv else None
+    corner_uv = faces_all.copy() if any_uv else None  # one UV per vertex in these formats
+    image = images[0] if images else None
+    if len(images) > 1 and uv_table is not None:
+        # Primitives with images of their own (a head, a body, the eyes): one atlas.
+        image, spans = texture_atlas(images)
+        uv_table, corner_uv = atlas_uv(uv_table, corner_uv, np.concatenate(face_image), spans)
     return RawGeometry(
         vertices=np.concatenate(vertices),
         faces=faces_all,
-        corner_uv=faces_all.copy() if any_uv else None,  # one UV per vertex in these formats
+        corner_uv=corner_uv,
         uv_table=uv_table,
         material_image=image,
         vertex_colors=np.concatenate(colors) if all(c is not None for c in colors) else None,
