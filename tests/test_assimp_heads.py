@@ -124,8 +124,10 @@ def test_the_bison_says_it_cannot_label(tmp_path, capsys):
     sweep traced onto the cheeks (``lips`` doubt, 1.31 ES0 behind the corners), are traced in
     columns seen from in front: the upper lip's middle 8.1 on the muzzle's lower front edge
     (within 0.15 ES of :data:`BISON_UPPER_LIP`; the sweep put it 0.83 ES away, behind the
-    corners). The ears still land on its shoulders and the self-check doubts them
-    (``ears``): exit 2, no rig, never exit 0."""
+    corners). Its lower lip stays by the corners under the overhanging muzzle (``lips``: 8.2
+    0.54 ES0 behind 8.1), its chin on the hanging dewlap (``chin``: the midline profile steps
+    back 0.50 ES0 between them), its ears on its shoulders (``ears``): the self-check doubts
+    all three, exit 2, no rig, never exit 0."""
     from autofdp.geometry.normals import vertex_normals
     from autofdp.io.mesh import load_mesh
     from autofdp.label.geometry_hints import shape_hint_sets
@@ -154,7 +156,7 @@ def test_the_bison_says_it_cannot_label(tmp_path, capsys):
                                         labeller._Stage(options), from_shape=True)
     upper_lip = np.asarray(shaped["fdp"]["8.1"]["position"])
     assert np.linalg.norm(upper_lip - BISON_UPPER_LIP) / es < 0.15, upper_lip
-    assert [d["code"] for d in shaped["labelling"]["doubts"]] == ["ears"], \
+    assert [d["code"] for d in shaped["labelling"]["doubts"]] == ["lips", "ears", "chin"], \
         shaped["labelling"]["doubts"]
     status, rig, err = _label(mesh_path, capsys)
     assert status == 2, (status, rig and rig["labelling"]["doubts"])

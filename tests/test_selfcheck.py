@@ -391,3 +391,48 @@ def test_ears_beyond_the_head_are_doubted():
     doubts = check_labelling(moved)
     assert [d.code for d in doubts] == ["ears"], doubts
     assert set(doubts[0].fdps) == {"10.5", "10.6"}
+
+
+def test_a_lower_lip_behind_the_upper_lip_is_doubted():
+    """The bundled face's lower lip 8.2 moved 0.5 ES0 back (as the Wuson bison's stayed by its
+    mouth corners under its overhanging muzzle, 0.54 behind the upper lip): a ``lips`` doubt
+    naming it; as labelled the face has none (8.2 at most 0.15 ES0 behind 8.1)."""
+    _, rig = labelled("fixture")
+    assert selfcheck.lower_lip_setback(selfcheck.face_points(rig)) < 0.15
+    moved = _moved(rig, lambda fdp, q: q - [0.0, 0.0, 0.5] if fdp == "8.2" else q)
+    doubts = check_labelling(moved)
+    assert [d.code for d in doubts] == ["lips"], doubts
+    assert doubts[0].fdps == ("8.2",)
+
+
+def test_profile_break_is_the_largest_step_back():
+    """Steps forward (a chin's bulge) are no break; a step back is, a ray that misses after a
+    hit is an infinite one, two misses in a row add none."""
+    assert selfcheck.profile_break(np.array([0.1, 0.05, 0.0, 0.08, 0.1])) == pytest.approx(0.05)
+    assert selfcheck.profile_break(np.array([0.2, 0.18, -0.2, -0.2])) == pytest.approx(0.38)
+    assert selfcheck.profile_break(np.array([0.2, -np.inf, -np.inf])) == np.inf
+    assert selfcheck.profile_break(np.array([0.2])) == 0.0
+
+
+def _chin_profile(mesh, rig) -> np.ndarray:
+    from autofdp.label.labeller import chin_profile
+    from autofdp.render.raycast import SurfaceCaster
+
+    frame = FaceFrame.from_dict(rig["frame"])
+    p = selfcheck.face_points(rig)
+    plane = selfcheck.plane_of_symmetry(p, set(selfcheck.landmark_points(rig)))
+    caster = SurfaceCaster(mesh.vertices, mesh.surface.faces)
+    return chin_profile(caster, p, plane, frame.origin, frame.axes, float(rig["fapu"]["ES0"]))
+
+
+def test_a_chin_off_the_lower_jaw_is_doubted():
+    """The bundled face's profile from the lower lip down to the chin is one surface (steps
+    back at most 0.05 ES0); its chin 2.1 moved 1 ES0 down, below the jaw (as the Wuson bison's
+    went onto its hanging dewlap: a step back of 0.40 ES0), breaks it: a ``chin`` doubt."""
+    mesh, rig = labelled("fixture")
+    assert selfcheck.profile_break(_chin_profile(mesh, rig)) < 0.05
+    moved = _moved(rig, lambda fdp, q: q - [0.0, 1.0, 0.0] if fdp == "2.1" else q)
+    profile = _chin_profile(mesh, moved)
+    assert selfcheck.profile_break(profile) > selfcheck.PROFILE_BREAK_LIMIT
+    doubts = check_labelling(moved, chin_profile=profile)
+    assert "chin" in [d.code for d in doubts], doubts

@@ -53,6 +53,7 @@ from autofdp.label.refine import cast_in_face_frame, refine_on_geometry
 from autofdp.label.scene import LabelScene
 from autofdp.label.selfcheck import (
     LIP_SPAN_LIMIT,
+    PROFILE_STEP,
     Doubt,
     check_labelling,
     face_points,
@@ -371,8 +372,46 @@ def self_check(scene: LabelScene, rig: dict, spread: dict[str, float]) -> list[D
     images = mirror_images(samples, plane)
     on_surface, _, _ = scene.caster.closest(origin + es0 * images @ axes)
     asymmetry = head_asymmetry(images, (on_surface - origin) @ axes.T / es0)
+    profile = chin_profile(scene.caster, points, plane, origin, axes, es0)
     return check_labelling(rig, spread={i: s / es0 for i, s in spread.items()},
-                           asymmetry=asymmetry)
+                           asymmetry=asymmetry, chin_profile=profile)
+
+
+def chin_profile(caster: SurfaceCaster, points: dict[str, np.ndarray], plane: float,
+                 origin: np.ndarray, axes: np.ndarray, es0: float) -> np.ndarray | None:
+    """The face's depth seen from in front along its midline, from the lower lip down to the
+    chin (:func:`autofdp.label.selfcheck.profile_break`).
+
+    Parameters
+    ----------
+    caster : SurfaceCaster
+        The surface, working coordinates.
+    points : dict of FDP id to (3,) float
+        The rig's points, face frame in ES0 (:func:`autofdp.label.selfcheck.face_points`).
+    plane : float
+        x of the face's plane of symmetry, ES0.
+    origin : (3,) float
+        The face frame's origin, working coordinates.
+    axes : (3, 3) float
+        The face frame's axes (rows x, y, z) in working coordinates.
+    es0 : float
+        ES0, working units.
+
+    Returns
+    -------
+    (k,) float or None
+        z (ES0, face frame) of the first hit of rays cast along -z from in front of the face
+        at x = ``plane``, every :data:`~autofdp.label.selfcheck.PROFILE_STEP` from 8.2's
+        height down to 2.1's; -inf where a ray missed; None without 8.1, 8.2 and 2.1.
+    """
+    if not {"8.1", "8.2", "2.1"} <= set(points):
+        return None
+    heights = np.arange(points["8.2"][1], points["2.1"][1], -PROFILE_STEP)
+    # Start in front of everything the profile can meet (the lips and the nose tip).
+    front = max(p[2] for p in points.values()) + 1.0
+    starts = np.stack([np.full_like(heights, plane), heights, np.full_like(heights, front)], 1)
+    hits = caster.cast(origin + es0 * starts @ axes, np.tile(-axes[2], (len(heights), 1)))
+    return np.where(hits.hit, front - hits.distance / es0, -np.inf)
 
 
 #: Confidence of the points the template places (no detector saw them) and of the hinted ones.

@@ -50,7 +50,7 @@ class Doubt:
 
 
 #: Doubt codes a rig may hold.
-DOUBT_CODES = ("mirror", "order", "proportions", "lips", "ears", "symmetry", "views",
+DOUBT_CODES = ("mirror", "order", "proportions", "lips", "ears", "chin", "symmetry", "views",
                "confidence", "hint")
 
 
@@ -208,6 +208,23 @@ LIP_POINTS = ("2.2", "2.3", "2.4", "2.5", "2.6", "2.7", "2.8", "2.9", "8.1", "8.
 #: bison's ear search, reaching its shoulders: 2.58-3.22.
 EAR_REACH_LIMIT = 2.7
 
+#: The lower lip sits under the upper one: the lower lip's middle 8.2 more than this many ES0
+#: behind the upper lip's 8.1 (along the face's depth) is not on the lower lip. Corpus, goat,
+#: Suzannes, assimp's mannequin and Sydney: at most 0.15 (Suzanne subdivided, Sydney); the Wuson
+#: bison's lower lip traced by its mouth corners under its overhanging muzzle: 0.54.
+LOWER_LIP_SETBACK_LIMIT = 0.3
+
+#: The chin is on the face's profile below the lower lip: the midline seen from in front,
+#: from 8.2's height down to 2.1's, runs on one surface. A step back between two rays
+#: :data:`PROFILE_STEP` apart larger than this (ES0) is a break: the rays leave the lower jaw
+#: for something hanging behind it. Corpus, goat, Suzannes, mannequin, Sydney: at most 0.08
+#: (MakeHuman); the Wuson bison: 0.40 from its lower jaw's front onto its dewlap (the chin on
+#: the dewlap), 0.50 from its muzzle onto its jaw (the lower lip under the muzzle).
+PROFILE_BREAK_LIMIT = 0.25
+
+#: Height between the rays of the chin's profile (ES0).
+PROFILE_STEP = 0.02
+
 #: The ear points that :func:`_check_ears` looks at.
 EAR_POINTS = tuple(f"10.{k}" for k in range(1, 11))
 
@@ -217,6 +234,7 @@ def check_labelling(
     *,
     spread: Mapping[str, float] | None = None,
     asymmetry: float | None = None,
+    chin_profile: np.ndarray | None = None,
 ) -> list[Doubt]:
     """Every doubt about a labelled rig (empty when none).
 
@@ -228,6 +246,10 @@ def check_labelling(
         How far the views disagreed on each point (the consensus's median distance), ES0.
     asymmetry : float, optional
         :func:`head_asymmetry` of the face, ES0.
+    chin_profile : (k,) float, optional
+        The face's depth (z, ES0) seen from in front along the midline, from 8.2's height
+        down to 2.1's every :data:`PROFILE_STEP` (-inf where a ray missed):
+        :func:`profile_break`.
     """
     points = face_points(rig)
     ids = set(landmark_points(rig))
@@ -241,6 +263,11 @@ def check_labelling(
         doubt = _check_views(spread, ids)
         if doubt is not None:
             doubts.append(doubt)
+    if chin_profile is not None and profile_break(chin_profile) > PROFILE_BREAK_LIMIT:
+        doubts.append(Doubt(
+            "chin", f"the profile from the lower lip down to the chin breaks (a step back of "
+            f"{profile_break(chin_profile):.2f} ES0 > {PROFILE_BREAK_LIMIT}): the lower lip or "
+            "the chin is not on the lower jaw", ("8.2", "2.1")))
     if asymmetry is not None and asymmetry > HEAD_ASYMMETRY_LIMIT:
         doubts.append(Doubt(
             "symmetry", f"the face's plane of symmetry is not the head's (mirror distance "
@@ -326,15 +353,44 @@ def lips_off_corners(p: Mapping[str, np.ndarray]) -> dict[str, float]:
             for i in LIP_POINTS if i in p}
 
 
+def lower_lip_setback(p: Mapping[str, np.ndarray]) -> float | None:
+    """How far the lower lip's middle 8.2 lies behind the upper lip's 8.1 along the face's
+    depth, ES0 (``p`` from :func:`face_points`: face frame in ES0, z out of the face); None
+    without them."""
+    if not {"8.1", "8.2"} <= set(p):
+        return None
+    return float(p["8.1"][2] - p["8.2"][2])
+
+
+def profile_break(depths: np.ndarray) -> float:
+    """The largest step back (ES0) between successive depths ``(k,)`` of a profile going down
+    (z out of the face, -inf where nothing was hit); 0 for fewer than two."""
+    z = np.asarray(depths, float)
+    if len(z) < 2:
+        return 0.0
+    with np.errstate(invalid="ignore"):
+        step = z[:-1] - z[1:]
+    # A miss after a hit is a break (inf); two misses in a row are not a new one (nan).
+    return float(np.max(np.where(np.isnan(step), 0.0, step)))
+
+
 def _check_lips(rig: Mapping, p: Mapping[str, np.ndarray], ids: set[str]) -> Doubt | None:
     off = {i: v for i, v in lips_off_corners(p).items() if v > LIP_SPAN_LIMIT}
-    if not off:
+    setback = lower_lip_setback(p)
+    if not off and not (setback is not None and setback > LOWER_LIP_SETBACK_LIMIT):
         return None
+    reasons = []
+    if off:
+        worst = max(off, key=off.get)
+        reasons.append(f"lip points lie outside or behind the mouth corners (worst {worst} "
+                       f"{off[worst]:.2f} ES0 > {LIP_SPAN_LIMIT}): the lips are not between "
+                       "them: " + " ".join(sorted(off, key=_sort_key)))
+    if setback is not None and setback > LOWER_LIP_SETBACK_LIMIT:
+        off["8.2"] = setback
+        reasons.append(f"the lower lip 8.2 lies {setback:.2f} ES0 behind the upper lip 8.1 "
+                       f"(> {LOWER_LIP_SETBACK_LIMIT}): it is not on the lower lip")
     fdps = tuple(sorted(off, key=_sort_key))
-    worst = max(off, key=off.get)
-    return Doubt("lips", f"lip points lie outside or behind the mouth corners (worst {worst} "
-                 f"{off[worst]:.2f} ES0 > {LIP_SPAN_LIMIT}): the lips are not between them: "
-                 + " ".join(fdps), fdps)
+    return Doubt("lips", "; ".join(reasons), fdps)
 
 
 def ears_from_pupils(p: Mapping[str, np.ndarray]) -> dict[str, float]:
