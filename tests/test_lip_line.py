@@ -30,3 +30,22 @@ def test_probe_reads_the_slit_middle_and_its_lips_above_and_below():
     assert lower < probe.centre <= upper or lower <= probe.centre < upper
     assert probe.outer[0] >= upper and probe.outer[1] <= lower
     assert lip_line.read_probe(s, np.zeros_like(s), 1.0) is None  # no slit: no reading
+
+
+def test_first_break_is_the_first_step_back_beyond_the_limit():
+    """Steps forward and small steps back are no break; a miss after a hit is one."""
+    assert lip_line.first_break(np.array([0.5, 0.45, 0.5, 0.3]), 0.25) is None
+    assert lip_line.first_break(np.array([0.5, 0.0, 0.2, -0.3]), 0.25) == 1
+    assert lip_line.first_break(np.array([0.5, 0.4, -np.inf, -np.inf]), 0.25) == 2
+
+
+def test_jaw_front_is_below_the_upper_lip_within_its_depth_of_the_frontmost():
+    """A profile like the Wuson bison's midline seen from in front (ES0): the muzzle (0.5),
+    the gape (the rays go in), the lower jaw's front leaning forward to 0.36 and back, then
+    the dewlap far behind: the jaw's front is the rays within JAW_FRONT_DEPTH of 0.36."""
+    depths = np.array([0.53, -0.34, -0.13, 0.11, 0.28, 0.34, 0.36, 0.32, 0.28, 0.14, -0.6])
+    assert lip_line.jaw_front(depths, 0.25) == (4, 8)
+    # No break below the upper lip (a face's lower lip under its upper one): no jaw front.
+    assert lip_line.jaw_front(np.array([0.5, 0.45, 0.4, 0.3]), 0.25) is None
+    # Nothing hit below the break.
+    assert lip_line.jaw_front(np.array([0.5, -np.inf, -np.inf]), 0.25) is None

@@ -45,7 +45,13 @@ from autofdp.label.frontal import (
 )
 from autofdp.label.geometry_hints import shape_hint_sets
 from autofdp.label.head_points import GEOMETRY_CONFIDENCE, head_points
-from autofdp.label.lip_line import lip_fdps, trace_lip_line
+from autofdp.label.lip_line import (
+    JAW_FRONT_DEPTH,
+    first_break,
+    lip_fdps,
+    lower_lip_on_jaw,
+    trace_lip_line,
+)
 from autofdp.label.mouth import surfaces_behind_lips, tongue_points
 from autofdp.label.openings import boundary_loops
 from autofdp.label.orient import MIN_FACE_SCORE, choose_orientation, find_face_box
@@ -53,6 +59,8 @@ from autofdp.label.refine import cast_in_face_frame, refine_on_geometry
 from autofdp.label.scene import LabelScene
 from autofdp.label.selfcheck import (
     LIP_SPAN_LIMIT,
+    LOWER_LIP_SETBACK_LIMIT,
+    PROFILE_BREAK_LIMIT,
     PROFILE_STEP,
     Doubt,
     check_labelling,
@@ -539,12 +547,74 @@ def _lips_on_the_slit(scene: LabelScene, estimates: dict[str, FdpEstimate], hint
             points = columns
     if points is None:
         return 0
+    # (the self-check's lower_lip_setback, along the face's forward here)
+    lower = max(float(points["8.2"] @ forward), float(points["2.3"] @ forward))
+    if (float(points["8.1"] @ forward) - lower) / es > LOWER_LIP_SETBACK_LIMIT:
+        # Seen from in front, the muzzle overhangs the lower jaw (the bison): the lower lip
+        # traced by the corners, behind the upper lip, goes onto the jaw's front below it.
+        up = np.array([0.0, 1.0, 0.0]) - forward[1] * forward
+        points = lower_lip_on_jaw(scene.caster, points, forward, up / np.linalg.norm(up), es,
+                                  PROFILE_BREAK_LIMIT)
     for fdp, p in points.items():
         if fdp in estimates:
             estimates[fdp].point = p
             estimates[fdp].method = "template+lip_line"
     _snout_midline(scene, estimates, midline_x, es)
+    _chin_under_jaw(scene.caster, estimates, forward, es)
     return len(points)
+
+
+#: The chin under a lower jaw whose profile breaks: how far behind the jaw's front (ES0) the
+#: ray up onto its underside is cast, and how far below the break it starts.
+CHIN_BEHIND_FRONT, CHIN_RAY_BELOW = 0.1, 0.02
+
+
+def _chin_under_jaw(caster: SurfaceCaster, estimates: dict[str, FdpEstimate],
+                    forward: np.ndarray, es: float) -> None:
+    """The chin on the lower jaw's underside where the profile from the lower lip down to the
+    template's chin breaks (:func:`autofdp.label.selfcheck.profile_break`: the rays leave
+    the jaw for something hanging below and behind it, the bison's dewlap), in place.
+
+    Seen from in front along the midline (``forward``, unit, the way the face looks), the
+    jaw's front ends where the profile falls back from the lower lip by more than
+    :data:`~autofdp.label.lip_line.JAW_FRONT_DEPTH`: the chin boss 2.10 goes there, the
+    bottom of the chin 2.1 on the underside :data:`CHIN_BEHIND_FRONT` behind it (a ray cast
+    up from just below the break), the chin's corners 2.11/2.12 moved with 2.1 onto the
+    surface nearest them. A profile that does not break (a face's, the goat's, Suzanne's)
+    keeps the chin where it is."""
+    if not {"8.2", "2.1", "2.10", "2.11", "2.12"} <= set(estimates):
+        return
+    up = np.array([0.0, 1.0, 0.0]) - forward[1] * forward
+    up /= np.linalg.norm(up)
+    lip, chin = estimates["8.2"].point, estimates["2.1"].point
+    drops = np.arange(0.0, float((lip - chin) @ up), PROFILE_STEP * es)
+    if len(drops) < 2:
+        return
+    origins = lip + 3.0 * es * forward - drops[:, None] * up
+    hits = caster.cast(origins, np.tile(-forward, (len(drops), 1)))
+    # The lower lip heads the profile (depth 0): on a jaw as thin as the bison's, the ray at
+    # its own height may already pass under the jaw.
+    depths = np.concatenate([[0.0], np.where(hits.hit, (3.0 * es - hits.distance) / es,
+                                             -np.inf)])
+    points = np.concatenate([lip[None], hits.point])
+    if first_break(depths, PROFILE_BREAK_LIMIT) is None:
+        return
+    # The jaw's front: the rays from the lower lip down as far forward as it, give or take
+    # JAW_FRONT_DEPTH (the break itself may come only further down: seen along a forward
+    # tilted down the face, the jaw's underside slopes back by steps smaller than a break).
+    on_front = np.cumprod(depths >= -JAW_FRONT_DEPTH).astype(bool)
+    boss = points[int(np.flatnonzero(on_front)[-1])]
+    start = boss - CHIN_BEHIND_FRONT * es * forward - (PROFILE_STEP + CHIN_RAY_BELOW) * es * up
+    under = caster.cast(start[None], up[None])
+    if not under.hit[0] or under.distance[0] > 0.5 * es:
+        return
+    shift = under.point[0] - chin
+    estimates["2.1"].point = under.point[0]
+    estimates["2.10"].point = boss
+    for fdp in ("2.11", "2.12"):
+        estimates[fdp].point = caster.closest((estimates[fdp].point + shift)[None])[0][0]
+    for fdp in ("2.1", "2.10", "2.11", "2.12"):
+        estimates[fdp].method = "template+jaw_underside"
 
 
 def _traced_lips(caster: SurfaceCaster, corners: np.ndarray, guess: np.ndarray, es: float,

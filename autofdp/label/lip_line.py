@@ -277,3 +277,105 @@ def lip_fdps(line: LipLine) -> dict[str, np.ndarray]:
             else:
                 out[fdp] = _at(curves[key], MIDPOINT_AT)
     return out
+
+
+#: The lower lip's columns under an overhanging upper lip: how far down (ES0) they reach
+#: below the upper lip, and the height between their rays (ES0). The Wuson bison's lower
+#: jaw's front ends 0.26 ES0 below its muzzle's lower edge.
+JAW_REACH, JAW_STEP = 0.6, 0.02
+
+#: The jaw's front: the hits within this many ES0 of its frontmost one (the bison's jaw front
+#: leans forward 0.08 ES0 from its top edge to its frontmost point).
+JAW_FRONT_DEPTH = 0.1
+
+#: The lower lip's points under an overhanging upper lip, each with the upper lip's point
+#: whose height its column starts from: (inner lower, outer lower, upper).
+JAW_COLUMNS = (("2.3", "8.2", "2.2"), ("2.8", "8.7", "2.6"), ("2.9", "8.8", "2.7"))
+
+
+def first_break(depths: np.ndarray, step_back: float) -> int | None:
+    """Index of the first ray of a profile ``depths (k,)`` (out of the face, top to bottom,
+    -inf where a ray missed) that lies more than ``step_back`` behind the ray above it (the
+    rays left one surface for another behind it, or met nothing); None without one."""
+    z = np.asarray(depths, float)
+    with np.errstate(invalid="ignore"):
+        breaks = np.flatnonzero(np.nan_to_num(z[:-1] - z[1:], nan=0.0) > step_back)
+    return int(breaks[0]) + 1 if len(breaks) else None
+
+
+def jaw_front(depths: np.ndarray, step_back: float) -> tuple[int, int] | None:
+    """The lower jaw's front in a profile seen from in front, going down from the upper lip.
+
+    Parameters
+    ----------
+    depths : (k,) float
+        Depth (out of the face) of the first hit of each ray, top to bottom, in ES0; -inf
+        where a ray missed.
+    step_back : float
+        A step back between successive rays larger than this (ES0) is a break: the rays
+        leave the upper lip for what lies behind it.
+
+    Returns
+    -------
+    (int, int) or None
+        Indices of the top and the bottom ray of the jaw's front below the first break: the
+        rays within :data:`JAW_FRONT_DEPTH` of the frontmost hit after it, contiguous with
+        it; None without a break or a hit after it.
+    """
+    z = np.asarray(depths, float)
+    start = first_break(z, step_back)
+    if start is None or not np.isfinite(z[start:]).any():
+        return None
+    below = np.where(np.isfinite(z[start:]), z[start:], -np.inf)
+    frontmost = int(np.argmax(below))
+    on_front = below >= below[frontmost] - JAW_FRONT_DEPTH
+    top, bottom = frontmost, frontmost
+    while top > 0 and on_front[top - 1]:
+        top -= 1
+    while bottom + 1 < len(below) and on_front[bottom + 1]:
+        bottom += 1
+    return start + top, start + bottom
+
+
+def lower_lip_on_jaw(caster: SurfaceCaster, points: dict[str, np.ndarray], front: np.ndarray,
+                     up: np.ndarray, es: float, step_back: float) -> dict[str, np.ndarray]:
+    """The lower lip's points put on the lower jaw's front where the upper lip overhangs it.
+
+    Each of :data:`JAW_COLUMNS` is a column of rays along ``-front``, at its lower lip
+    point's place across the face, from its upper lip point's height down
+    :data:`JAW_REACH` ES0 every :data:`JAW_STEP`: past the step back where they leave the
+    upper lip, the inner lower point goes on the top of the jaw's front, the outer one on its
+    bottom (:func:`jaw_front`). A column without such a jaw keeps its points.
+
+    Parameters
+    ----------
+    caster : SurfaceCaster
+        The surface, working frame.
+    points : dict of FDP id to (3,) float
+        The traced lip points (:func:`lip_fdps`), working frame.
+    front, up : (3,) float
+        Unit directions: the way the face looks and up the face, square to it.
+    es : float
+        The eye separation, frame units.
+    step_back : float
+        A break in a column (ES0).
+
+    Returns
+    -------
+    dict of FDP id to (3,) float
+        ``points`` with the columns' lower lip points moved (a new dict).
+    """
+    out = dict(points)
+    drops = np.arange(0.0, JAW_REACH, JAW_STEP) * es
+    for inner, outer, upper in JAW_COLUMNS:
+        if not {inner, outer, upper} <= set(points):
+            continue
+        top = points[outer] + up * float((points[upper] - points[outer]) @ up)
+        origins = top + 3.0 * es * front - drops[:, None] * up
+        hits = caster.cast(origins, np.tile(-front, (len(drops), 1)))
+        depths = np.where(hits.hit, (3.0 * es - hits.distance) / es, -np.inf)
+        found = jaw_front(depths, step_back)
+        if found is not None:
+            out[inner], out[outer] = hits.point[found[0]], hits.point[found[1]]
+    return out
+

@@ -208,11 +208,12 @@ LIP_POINTS = ("2.2", "2.3", "2.4", "2.5", "2.6", "2.7", "2.8", "2.9", "8.1", "8.
 #: bison's ear search, reaching its shoulders: 2.58-3.22.
 EAR_REACH_LIMIT = 2.7
 
-#: The lower lip sits under the upper one: the lower lip's middle 8.2 more than this many ES0
-#: behind the upper lip's 8.1 (along the face's depth) is not on the lower lip. Corpus, goat,
-#: Suzannes, assimp's mannequin and Sydney: at most 0.15 (Suzanne subdivided, Sydney); the Wuson
-#: bison's lower lip traced by its mouth corners under its overhanging muzzle: 0.54.
-LOWER_LIP_SETBACK_LIMIT = 0.3
+#: The lower lip sits under the upper one: the lower lip's middle (the front of 8.2 and 2.3)
+#: more than this many ES0 behind the upper lip's 8.1 (along the face's depth) is not on the
+#: lower lip. Corpus, goat, Suzannes, assimp's mannequin and Sydney: at most 0.15 (Suzanne
+#: subdivided, Sydney); the Wuson bison, whose muzzle overhangs its lower jaw: 0.27 with the
+#: lower lip on the jaw's front (by eye), 0.54 traced by its mouth corners under the muzzle.
+LOWER_LIP_SETBACK_LIMIT = 0.4
 
 #: The chin is on the face's profile below the lower lip: the midline seen from in front,
 #: from 8.2's height down to 2.1's, runs on one surface. A step back between two rays
@@ -354,12 +355,13 @@ def lips_off_corners(p: Mapping[str, np.ndarray]) -> dict[str, float]:
 
 
 def lower_lip_setback(p: Mapping[str, np.ndarray]) -> float | None:
-    """How far the lower lip's middle 8.2 lies behind the upper lip's 8.1 along the face's
-    depth, ES0 (``p`` from :func:`face_points`: face frame in ES0, z out of the face); None
-    without them."""
+    """How far the lower lip's middle (the front of its outer and inner points 8.2 and 2.3)
+    lies behind the upper lip's 8.1 along the face's depth, ES0 (``p`` from
+    :func:`face_points`: face frame in ES0, z out of the face); None without 8.1 and 8.2."""
     if not {"8.1", "8.2"} <= set(p):
         return None
-    return float(p["8.1"][2] - p["8.2"][2])
+    lower = max(p["8.2"][2], p["2.3"][2]) if "2.3" in p else p["8.2"][2]
+    return float(p["8.1"][2] - lower)
 
 
 def profile_break(depths: np.ndarray) -> float:
@@ -386,8 +388,8 @@ def _check_lips(rig: Mapping, p: Mapping[str, np.ndarray], ids: set[str]) -> Dou
                        f"{off[worst]:.2f} ES0 > {LIP_SPAN_LIMIT}): the lips are not between "
                        "them: " + " ".join(sorted(off, key=_sort_key)))
     if setback is not None and setback > LOWER_LIP_SETBACK_LIMIT:
-        off["8.2"] = setback
-        reasons.append(f"the lower lip 8.2 lies {setback:.2f} ES0 behind the upper lip 8.1 "
+        off.update({i: setback for i in ("8.2", "2.3") if i in p})
+        reasons.append(f"the lower lip's middle lies {setback:.2f} ES0 behind the upper lip 8.1 "
                        f"(> {LOWER_LIP_SETBACK_LIMIT}): it is not on the lower lip")
     fdps = tuple(sorted(off, key=_sort_key))
     return Doubt("lips", "; ".join(reasons), fdps)
