@@ -113,6 +113,12 @@ BISON_PICKED = {"right_eye": [0.146, 0.917, -1.342], "left_eye": [-0.146, 0.917,
 #: (front, side and below) to sit on that edge, not picked independently of the code.
 BISON_UPPER_LIP = [0.0, 0.58, -1.476]
 
+#: Where the bison's lower jaw's front ends at the bottom on the midline (mesh units): the
+#: trace's 8.2 (the chin boss 2.10 with it), checked by eye on close-up renders (front, side,
+#: below, three-quarter) to sit on the jaw's front below the overhanging muzzle, not on the
+#: gape by the corners (0.31 ES behind it) nor on the dewlap (2.1 was 1.5 ES away).
+BISON_LOWER_LIP = [0.0, 0.523, -1.371]
+
 
 @pytest.mark.slow
 def test_the_bison_says_it_cannot_label(tmp_path, capsys):
@@ -124,10 +130,12 @@ def test_the_bison_says_it_cannot_label(tmp_path, capsys):
     sweep traced onto the cheeks (``lips`` doubt, 1.31 ES0 behind the corners), are traced in
     columns seen from in front: the upper lip's middle 8.1 on the muzzle's lower front edge
     (within 0.15 ES of :data:`BISON_UPPER_LIP`; the sweep put it 0.83 ES away, behind the
-    corners). Its lower lip stays by the corners under the overhanging muzzle (``lips``: 8.2
-    0.54 ES0 behind 8.1), its chin on the hanging dewlap (``chin``: the midline profile steps
-    back 0.50 ES0 between them), its ears on its shoulders (``ears``): the self-check doubts
-    all three, exit 2, no rig, never exit 0."""
+    corners). The lower lip, traced by the corners under the overhanging muzzle (0.54 ES0
+    behind 8.1: a ``lips`` doubt), goes onto the lower jaw's front (8.2 within 0.1 ES of
+    :data:`BISON_LOWER_LIP`), the chin, which the template put on the hanging dewlap (a
+    ``chin`` doubt: the profile below the lower lip breaks), onto the jaw's underside
+    (within 0.1 ES of the lower lip's height, in front of the corners). The ears still land
+    on its shoulders (``ears``), the jaw corners far behind the mouth's: exit 2, no rig."""
     from autofdp.geometry.normals import vertex_normals
     from autofdp.io.mesh import load_mesh
     from autofdp.label.geometry_hints import shape_hint_sets
@@ -156,7 +164,12 @@ def test_the_bison_says_it_cannot_label(tmp_path, capsys):
                                         labeller._Stage(options), from_shape=True)
     upper_lip = np.asarray(shaped["fdp"]["8.1"]["position"])
     assert np.linalg.norm(upper_lip - BISON_UPPER_LIP) / es < 0.15, upper_lip
-    assert [d["code"] for d in shaped["labelling"]["doubts"]] == ["lips", "ears", "chin"], \
+    lower_lip = np.asarray(shaped["fdp"]["8.2"]["position"])
+    assert np.linalg.norm(lower_lip - BISON_LOWER_LIP) / es < 0.1, lower_lip
+    chin = np.asarray(shaped["fdp"]["2.1"]["position"])
+    corners_z = 0.5 * (picks["left_mouth_corner"][2] + picks["right_mouth_corner"][2])
+    assert abs(chin[1] - lower_lip[1]) / es < 0.1 and chin[2] < corners_z, chin  # -Z: front
+    assert [d["code"] for d in shaped["labelling"]["doubts"]] == ["ears"], \
         shaped["labelling"]["doubts"]
     status, rig, err = _label(mesh_path, capsys)
     assert status == 2, (status, rig and rig["labelling"]["doubts"])

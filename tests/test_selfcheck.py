@@ -396,8 +396,8 @@ def test_ears_beyond_the_head_are_doubted():
 def test_a_lower_lip_behind_the_upper_lip_is_doubted():
     """The bundled face's lower lip's middle 8.2 and 2.3 moved 0.6 ES0 back (as the Wuson
     bison's stayed by its mouth corners under its overhanging muzzle, 0.54 behind the upper
-    lip): a ``lips`` doubt naming them; as labelled the face has none (at most 0.15 ES0
-    behind 8.1), nor with 8.2 alone moved back (2.3, in front of it, is on the lip)."""
+    lip): a ``lips`` doubt naming them; as labelled the face has none (0.11 ES0 behind 8.1),
+    nor with 8.2 alone moved back (2.3, then in front of it, is on the lip)."""
     _, rig = labelled("fixture")
     assert selfcheck.lower_lip_setback(selfcheck.face_points(rig)) < 0.15
     moved = _moved(rig, lambda fdp, q: q - [0.0, 0.0, 0.6] if fdp in ("8.2", "2.3") else q)

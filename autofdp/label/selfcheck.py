@@ -210,8 +210,8 @@ EAR_REACH_LIMIT = 2.7
 
 #: The lower lip sits under the upper one: the lower lip's middle (the front of 8.2 and 2.3)
 #: more than this many ES0 behind the upper lip's 8.1 (along the face's depth) is not on the
-#: lower lip. Corpus, goat, Suzannes, assimp's mannequin and Sydney: at most 0.15 (Suzanne
-#: subdivided, Sydney); the Wuson bison, whose muzzle overhangs its lower jaw: 0.27 with the
+#: lower lip. Corpus, goat, Suzannes, assimp's mannequin and Sydney: at most 0.11 (the goat,
+#: the MediaPipe faces); the Wuson bison, whose muzzle overhangs its lower jaw: 0.27 with the
 #: lower lip on the jaw's front (by eye), 0.54 traced by its mouth corners under the muzzle.
 LOWER_LIP_SETBACK_LIMIT = 0.4
 
@@ -219,8 +219,9 @@ LOWER_LIP_SETBACK_LIMIT = 0.4
 #: from 8.2's height down to 2.1's, runs on one surface. A step back between two rays
 #: :data:`PROFILE_STEP` apart larger than this (ES0) is a break: the rays leave the lower jaw
 #: for something hanging behind it. Corpus, goat, Suzannes, mannequin, Sydney: at most 0.08
-#: (MakeHuman); the Wuson bison: 0.40 from its lower jaw's front onto its dewlap (the chin on
-#: the dewlap), 0.50 from its muzzle onto its jaw (the lower lip under the muzzle).
+#: (MakeHuman); the Wuson bison with its chin on its hanging dewlap: 0.34 from the lower
+#: jaw's front onto the dewlap, 0.50 from its muzzle onto its jaw with the lower lip left by
+#: the corners under the muzzle.
 PROFILE_BREAK_LIMIT = 0.25
 
 #: Height between the rays of the chin's profile (ES0).
