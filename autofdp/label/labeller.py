@@ -58,6 +58,9 @@ from autofdp.label.orient import MIN_FACE_SCORE, choose_orientation, find_face_b
 from autofdp.label.refine import cast_in_face_frame, refine_on_geometry
 from autofdp.label.scene import LabelScene
 from autofdp.label.selfcheck import (
+    JAW_CORNERS,
+    JAW_WIDENING_REACH,
+    JAW_WIDENING_STEP,
     LIP_SPAN_LIMIT,
     LOWER_LIP_SETBACK_LIMIT,
     PROFILE_BREAK_LIMIT,
@@ -381,8 +384,39 @@ def self_check(scene: LabelScene, rig: dict, spread: dict[str, float]) -> list[D
     on_surface, _, _ = scene.caster.closest(origin + es0 * images @ axes)
     asymmetry = head_asymmetry(images, (on_surface - origin) @ axes.T / es0)
     profile = chin_profile(scene.caster, points, plane, origin, axes, es0)
+    widths = jaw_widths(scene.caster, points, origin, axes, es0)
     return check_labelling(rig, spread={i: s / es0 for i, s in spread.items()},
-                           asymmetry=asymmetry, chin_profile=profile)
+                           asymmetry=asymmetry, chin_profile=profile, jaw_widths=widths)
+
+
+def jaw_widths(caster: SurfaceCaster, points: dict[str, np.ndarray], origin: np.ndarray,
+               axes: np.ndarray, es0: float) -> dict[str, np.ndarray]:
+    """How far out sideways the head reaches behind each jaw corner, at its height
+    (:func:`autofdp.label.selfcheck.jaw_widening`).
+
+    Parameters are as :func:`chin_profile`'s (``points`` face frame in ES0).
+
+    Returns
+    -------
+    dict of FDP id to (k,) float
+        Per jaw corner present (2.13 on the face's left, 2.14 on its right), the side-signed
+        x (ES0) where rays cast inward from that side, at the corner's height, met the head,
+        every :data:`~autofdp.label.selfcheck.JAW_WIDENING_STEP` from the corner's depth back
+        :data:`~autofdp.label.selfcheck.JAW_WIDENING_REACH`; nan where a ray missed.
+    """
+    out = {}
+    for fdp, side in JAW_CORNERS.items():
+        if fdp not in points:
+            continue
+        corner = points[fdp]
+        depths = corner[2] - np.arange(0.0, JAW_WIDENING_REACH + 1e-9, JAW_WIDENING_STEP)
+        # From well outside any body's side (a whole animal's shoulders reach 1.6 ES0).
+        starts = np.stack([np.full_like(depths, 10.0 * side), np.full_like(depths, corner[1]),
+                           depths], axis=1)
+        hits = caster.cast(origin + es0 * starts @ axes,
+                           np.tile(-side * axes[0], (len(depths), 1)))
+        out[fdp] = np.where(hits.hit, 10.0 - hits.distance / es0, np.nan)
+    return out
 
 
 def chin_profile(caster: SurfaceCaster, points: dict[str, np.ndarray], plane: float,

@@ -50,8 +50,8 @@ class Doubt:
 
 
 #: Doubt codes a rig may hold.
-DOUBT_CODES = ("mirror", "order", "proportions", "lips", "ears", "chin", "symmetry", "views",
-               "confidence", "hint")
+DOUBT_CODES = ("mirror", "order", "proportions", "lips", "ears", "chin", "jaw", "symmetry",
+               "views", "confidence", "hint")
 
 
 @cache
@@ -227,6 +227,23 @@ PROFILE_BREAK_LIMIT = 0.25
 #: Height between the rays of the chin's profile (ES0).
 PROFILE_STEP = 0.02
 
+#: The jaw's corner is the jaw's widest point at its height: behind it the neck is no wider
+#: than the jaw (it bulges at most as far, below the ears). A jaw corner 2.13/2.14 where the
+#: head, at the corner's height within :data:`JAW_WIDENING_REACH` behind it, reaches more than
+#: this many ES0 farther out sideways than the corner is not on the jaw but on a cheek in front
+#: of a broad neck. Corpus, goat, Suzannes, assimp's mannequin and Sydney: at most 0.32 (the
+#: bundled face, whose mask widens toward its ears; Lee Perry-Smith 0.12, the mannequin 0.18,
+#: the others under 0.04); the Wuson bison's jaw corners on its cheek at the mouth's height,
+#: its neck and shoulders behind: 0.94. 0.55 sits 1.7x from both.
+JAW_WIDENING_LIMIT = 0.55
+
+#: How far behind a jaw corner (ES0, along the face's depth) :data:`JAW_WIDENING_LIMIT` looks,
+#: and the step between its rays.
+JAW_WIDENING_REACH, JAW_WIDENING_STEP = 1.5, 0.05
+
+#: The jaw corners, each with its side (+1 the face's left).
+JAW_CORNERS = {"2.13": 1.0, "2.14": -1.0}
+
 #: The ear points that :func:`_check_ears` looks at.
 EAR_POINTS = tuple(f"10.{k}" for k in range(1, 11))
 
@@ -237,6 +254,7 @@ def check_labelling(
     spread: Mapping[str, float] | None = None,
     asymmetry: float | None = None,
     chin_profile: np.ndarray | None = None,
+    jaw_widths: Mapping[str, np.ndarray] | None = None,
 ) -> list[Doubt]:
     """Every doubt about a labelled rig (empty when none).
 
@@ -252,6 +270,11 @@ def check_labelling(
         The face's depth (z, ES0) seen from in front along the midline, from 8.2's height
         down to 2.1's every :data:`PROFILE_STEP` (-inf where a ray missed):
         :func:`profile_break`.
+    jaw_widths : dict of FDP id to (k,) float, optional
+        Per jaw corner (:data:`JAW_CORNERS`), how far out sideways (ES0, on the corner's side)
+        the head reaches at the corner's height, every :data:`JAW_WIDENING_STEP` from the
+        corner's depth back :data:`JAW_WIDENING_REACH` (nan where a ray missed):
+        :func:`jaw_widening`.
     """
     points = face_points(rig)
     ids = set(landmark_points(rig))
@@ -270,6 +293,10 @@ def check_labelling(
             "chin", f"the profile from the lower lip down to the chin breaks (a step back of "
             f"{profile_break(chin_profile):.2f} ES0 > {PROFILE_BREAK_LIMIT}): the lower lip or "
             "the chin is not on the lower jaw", ("8.2", "2.1")))
+    if jaw_widths:
+        doubt = _check_jaw(points, jaw_widths)
+        if doubt is not None:
+            doubts.append(doubt)
     if asymmetry is not None and asymmetry > HEAD_ASYMMETRY_LIMIT:
         doubts.append(Doubt(
             "symmetry", f"the face's plane of symmetry is not the head's (mirror distance "
@@ -413,6 +440,32 @@ def _check_ears(rig: Mapping, p: Mapping[str, np.ndarray], ids: set[str]) -> Dou
     worst = max(off, key=off.get)
     return Doubt("ears", f"ear points lie beyond the head (worst {worst} {off[worst]:.2f} ES0 "
                  f"from the nearer pupil > {EAR_REACH_LIMIT}): " + " ".join(fdps), fdps)
+
+
+def jaw_widening(p: Mapping[str, np.ndarray], widths: Mapping[str, np.ndarray]
+                 ) -> dict[str, float]:
+    """How much farther out sideways than each jaw corner the head reaches behind it, ES0.
+
+    ``p`` from :func:`face_points` (face frame in ES0); ``widths`` as
+    :func:`check_labelling`'s ``jaw_widths``. 0 where no ray behind the corner met the head.
+    """
+    out = {}
+    for fdp, side in JAW_CORNERS.items():
+        if fdp in p and fdp in widths and np.isfinite(widths[fdp]).any():
+            out[fdp] = max(0.0, float(np.nanmax(widths[fdp]) - side * p[fdp][0]))
+    return out
+
+
+def _check_jaw(p: Mapping[str, np.ndarray], widths: Mapping[str, np.ndarray]) -> Doubt | None:
+    off = {i: v for i, v in jaw_widening(p, widths).items() if v > JAW_WIDENING_LIMIT}
+    if not off:
+        return None
+    worst = max(off, key=off.get)
+    fdps = tuple(sorted(off, key=_sort_key))
+    return Doubt("jaw", f"the head behind the jaw corners reaches farther out than they do "
+                 f"(worst {worst} {off[worst]:.2f} ES0 > {JAW_WIDENING_LIMIT}, within "
+                 f"{JAW_WIDENING_REACH} ES0 behind): they are not on the jaw's corner: "
+                 + " ".join(fdps), fdps)
 
 
 def nose_tip_drop(p: Mapping[str, np.ndarray]) -> float | None:
