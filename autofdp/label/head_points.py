@@ -10,6 +10,7 @@ from __future__ import annotations
 from collections.abc import Callable
 
 import numpy as np
+from scipy import ndimage
 
 from autofdp.label.fdp_map import FdpEstimate
 
@@ -20,9 +21,65 @@ GEOMETRY_CONFIDENCE = 0.35
 #: Spacing of the grid of rays cast at the side of the head to find an ear, in ES0.
 EAR_GRID = 0.02
 
+#: How far behind the outer eye corners (ES0) the ear search reaches forward; for a bump
+#: beside a broad neck (:func:`ear_bump`), how far it reaches forward (the Wuson bison's small
+#: ears reach to 0.5 ES0 behind its eyes in its face frame, tilted along its snout).
+EAR_FRONT, EAR_BUMP_FRONT = 0.6, 0.3
+
+#: How deep (ES0) below its top a bump beside a broad neck is taken as the ear at most.
+EAR_BUMP_DEPTH = 0.5
+
 #: Cast ``(origins (n, 3), direction (3,)) -> (points (n, 3), nan where missed; on_rim (n,))``,
 #: all in the face frame; ``on_rim`` marks hits on a triangle at an open border of the mesh.
 Cast = Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]
+
+
+#: Depth (ES0) of the ear's outermost part that :func:`_ear_points` cuts (its deepest cut).
+EAR_DEPTH = 0.16
+
+
+def _part_around(out: np.ndarray, seed: tuple[int, int], depth: float) -> np.ndarray:
+    """``(ny, nz) bool``: the cells of the side-view grid ``out`` (how far out sideways the
+    head is; -inf where no ear can be) connected to ``seed`` that reach within ``depth``
+    of it (8-neighbours)."""
+    labels, _ = ndimage.label(out >= out[seed] - depth, structure=np.ones((3, 3), bool))
+    return labels == labels[seed]
+
+
+def _reaches_body(part: np.ndarray) -> bool:
+    """A part of the grid (rows up the head, columns forward) that touches the grid's lower
+    or back edge: something that goes on below or behind where an ear can be (a neck, a
+    body), not an ear."""
+    return bool(part[0, :].any() or part[:, 0].any())
+
+
+def ear_bump(out: np.ndarray, depth: float = EAR_DEPTH) -> np.ndarray | None:
+    """The ear's outermost part in the side-view grid ``out`` (``(ny, nz)``, rows up the
+    head, columns forward; how far out sideways the head reaches, -inf where no ear can be;
+    ``depth`` in the same units): the outermost part within ``depth`` of its top, or, when
+    that part reaches the grid's lower or back edge (a neck or shoulders broader than the
+    ears, going on below or behind the window), the outermost bump whose part reaches
+    neither those edges nor anything farther out. ``(ny, nz) bool``, or None when there is
+    no such bump."""
+    top = np.unravel_index(int(np.argmax(out)), out.shape)
+    part = _part_around(out, top, depth)
+    if not _reaches_body(part):
+        return part
+    # Local tops, outermost first; a cell inside a part already turned away has a part
+    # that contains it (a lower level), so it is turned away too.
+    peaks = np.isfinite(out) & (out >= ndimage.maximum_filter(out, size=3))
+    rejected = part.copy()
+    for flat in np.argsort(-np.where(peaks, out, -np.inf), axis=None):
+        seed = np.unravel_index(int(flat), out.shape)
+        if not peaks[seed]:
+            break
+        if rejected[seed]:
+            continue
+        part = _part_around(out, seed, depth)
+        if not _reaches_body(part) and out[part].max() <= out[seed]:
+            return part
+        rejected |= part
+    return None
 
 
 def _ear_points(
@@ -32,7 +89,8 @@ def _ear_points(
 
     The ear is the part of the head that sticks out sideways between the brow and the nose
     base, behind the eyes. Rays on a regular grid (:data:`EAR_GRID`) come in from that side;
-    the ear is where they stop within 0.12 ES0 of the outermost hit. A grid, not the mesh's
+    the ear is where they stop within 0.12 ES0 of the outermost hit (of the outermost bump
+    when a broad neck or shoulders reach farther out: :func:`ear_bump`). A grid, not the mesh's
     vertices, so that neither the mesh's density (a decimated copy) nor which vertex is
     extreme (a flat stretch, under the slightest turn) moves the points; extremes are the
     mean of the hits within one grid step of them.
@@ -41,20 +99,54 @@ def _ear_points(
     nose_y = fdp["9.15"][1] if "9.15" in fdp else eye_y - 0.75 * es0
     eye_z = fdp["3.7"][2] if "3.7" in fdp else 0.0
     ys = np.arange(nose_y - 0.6 * es0, eye_y + 0.5 * es0, EAR_GRID * es0)
-    zs = np.arange(eye_z - 2.6 * es0, eye_z - 0.6 * es0, EAR_GRID * es0)
+    zs = np.arange(eye_z - 2.6 * es0, eye_z - EAR_BUMP_FRONT * es0, EAR_GRID * es0)
+    # The first columns are the search's own (up to EAR_FRONT behind the eyes); the rest, up
+    # to EAR_BUMP_FRONT, only for a bump beside a broad neck (a small ear close behind them).
+    own = len(np.arange(eye_z - 2.6 * es0, eye_z - EAR_FRONT * es0, EAR_GRID * es0))
     yy, zz = np.meshgrid(ys, zs, indexing="ij")
     origins = np.stack([np.full(yy.size, 4.0 * side * es0), yy.ravel(), zz.ravel()], axis=1)
     hits, on_rim = cast(origins, np.array([-side, 0.0, 0.0]))
     found = np.isfinite(hits).all(axis=1) & (side * np.nan_to_num(hits[:, 0]) > 0.9 * es0)
-    if found.sum() < 10:
+    in_own = (np.arange(yy.size) % len(zs)) < own
+    if (found & in_own).sum() < 10:
         return "mesh has no ears (no surface beside and behind the eyes)"
-    x = side * hits[found, 0]
-    outer = np.flatnonzero(found)[x > x.max() - 0.12 * es0]
+    # How far out the head is at each ray of the grid, mesh units (rows up, columns forward).
+    out = np.where(found, side * np.nan_to_num(hits[:, 0]), -np.inf).reshape(yy.shape)
+    plain = not _reaches_body(_part_around(out[:, :own], np.unravel_index(
+        int(np.argmax(out[:, :own])), (len(ys), own)), EAR_DEPTH * es0))
+    if plain:
+        # The outermost part is a bump: every hit within each cut's depth of the outermost.
+        top = out[:, :own].max()
+
+        def cut(depth: float) -> np.ndarray:
+            """Indices of the ear's hits: within ``depth`` (ES0) of its top."""
+            return np.flatnonzero(found & in_own & (out.ravel() > top - depth * es0))
+
+        cuts = (0.08, 0.1, 0.12, 0.14, 0.16)
+    else:
+        bump = ear_bump(out, EAR_DEPTH * es0)
+        if bump is None:
+            return "mesh has no ears (nothing sticks out of the side of the head)"
+        seed = np.unravel_index(int(np.argmax(np.where(bump, out, -np.inf))), out.shape)
+        # The whole bump, down to where it meets the head (or EAR_BUMP_DEPTH).
+        depth = EAR_DEPTH
+        while depth < EAR_BUMP_DEPTH:
+            part = _part_around(out, seed, (depth + EAR_GRID) * es0)
+            if _reaches_body(part) or out[part].max() > out[seed]:
+                break
+            depth += EAR_GRID
+
+        def cut(depth: float) -> np.ndarray:
+            """Indices of the ear's hits: the bump's part within ``depth`` (ES0) of its top."""
+            return np.flatnonzero(_part_around(out, seed, depth * es0).ravel())
+
+        cuts = tuple(depth * np.linspace(0.5, 1.0, 5))
+    outer = cut(cuts[2])
     p = hits[outer]
     # A face mask's open border can reach beside and behind the eyes too; an ear is surface.
     if on_rim[outer].mean() > 0.3:
         return "mesh has no ears (its surface ends at an open border beside the face)"
-    if p[:, 1].max() - p[:, 1].min() < 0.3 * es0:
+    if plain and p[:, 1].max() - p[:, 1].min() < 0.3 * es0:
         return "mesh has no ears (the side of the head is flat)"
     step = 1.5 * EAR_GRID * es0
 
@@ -64,7 +156,7 @@ def _ear_points(
 
     def ear(depth: float) -> np.ndarray:
         """(top, back, bottom, lower, upper) of the part within ``depth`` of the outermost."""
-        p = hits[np.flatnonzero(found)[x > x.max() - depth * es0]]
+        p = hits[cut(depth)]
         top, bottom, back = extreme(p, 1, 1.0), extreme(p, 1, -1.0), extreme(p, 2, -1.0)
         # Contact points: where the ear's front edge meets the head, at the top and the
         # bottom of its height: the most forward part of the ear in its upper and its lower
@@ -77,8 +169,7 @@ def _ear_points(
 
     # Where the ear's outline is cut moves as the outermost hit moves: averaged over cuts
     # 0.08-0.16 ES0 deep, the points move smoothly.
-    top, back, bottom, lower, upper = np.mean([ear(d) for d in (0.08, 0.1, 0.12, 0.14, 0.16)],
-                                              axis=0)
+    top, back, bottom, lower, upper = np.mean([ear(d) for d in cuts], axis=0)
     if side > 0:
         return {"10.1": top, "10.3": back, "10.5": bottom, "10.7": lower, "10.9": upper}
     return {"10.2": top, "10.4": back, "10.6": bottom, "10.8": lower, "10.10": upper}
