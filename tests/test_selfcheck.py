@@ -439,3 +439,35 @@ def test_a_chin_off_the_lower_jaw_is_doubted():
     assert selfcheck.profile_break(profile) > selfcheck.PROFILE_BREAK_LIMIT
     doubts = check_labelling(moved, chin_profile=profile)
     assert "chin" in [d.code for d in doubts], doubts
+
+
+def _jaw_widths(mesh, rig) -> dict[str, np.ndarray]:
+    from autofdp.label.labeller import jaw_widths
+    from autofdp.render.raycast import SurfaceCaster
+
+    frame = FaceFrame.from_dict(rig["frame"])
+    caster = SurfaceCaster(mesh.vertices, mesh.surface.faces)
+    return jaw_widths(caster, selfcheck.face_points(rig), frame.origin, frame.axes,
+                      float(rig["fapu"]["ES0"]))
+
+
+def test_jaw_corners_in_front_of_a_broader_head_are_doubted():
+    """The bundled face's jaw corners are the widest of its head at their height (its mask
+    reaches at most 0.33 ES0 farther out behind them, toward its ears); moved 0.5 ES0 in toward
+    the midline (as the Wuson bison's sat on its cheek, its neck and shoulders 0.94 ES0 farther
+    out behind them): a ``jaw`` doubt naming both."""
+    mesh, rig = labelled("fixture")
+    widths = _jaw_widths(mesh, rig)
+    assert set(widths) == {"2.13", "2.14"}
+    assert max(selfcheck.jaw_widening(selfcheck.face_points(rig), widths).values()) < 0.35
+    assert check_labelling(rig, jaw_widths=widths) == []
+
+    def inward(fdp, q):
+        return q * [1.0 - 0.5 / abs(q[0]), 1.0, 1.0] if fdp in ("2.13", "2.14") else q
+
+    moved = _moved(rig, inward)
+    widths = _jaw_widths(mesh, moved)
+    assert min(selfcheck.jaw_widening(selfcheck.face_points(moved), widths).values()) > 0.7
+    doubts = check_labelling(moved, jaw_widths=widths)
+    assert [d.code for d in doubts] == ["jaw"], doubts
+    assert doubts[0].fdps == ("2.13", "2.14")

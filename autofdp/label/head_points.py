@@ -59,7 +59,7 @@ def ear_bump(out: np.ndarray, depth: float = EAR_DEPTH) -> np.ndarray | None:
     ``depth`` in the same units): the outermost part within ``depth`` of its top, or, when
     that part reaches the grid's lower or back edge (a neck or shoulders broader than the
     ears, going on below or behind the window), the outermost bump whose part reaches
-    neither those edges nor anything farther out. ``(ny, nz) bool``, or None when there is
+    no edge of the grid nor anything farther out. ``(ny, nz) bool``, or None when there is
     no such bump."""
     top = np.unravel_index(int(np.argmax(out)), out.shape)
     part = _part_around(out, top, depth)
@@ -76,7 +76,10 @@ def ear_bump(out: np.ndarray, depth: float = EAR_DEPTH) -> np.ndarray | None:
         if rejected[seed]:
             continue
         part = _part_around(out, seed, depth)
-        if not _reaches_body(part) and out[part].max() <= out[seed]:
+        # Inside the window on every side: a bump cut by its top or front edge is hair or a
+        # cheek reaching on beyond it (Sydney's hair above its eyes), not an ear.
+        inside = not (part[-1, :].any() or part[:, -1].any())
+        if inside and not _reaches_body(part) and out[part].max() <= out[seed]:
             return part
         rejected |= part
     return None
@@ -132,7 +135,8 @@ def _ear_points(
         depth = EAR_DEPTH
         while depth < EAR_BUMP_DEPTH:
             part = _part_around(out, seed, (depth + EAR_GRID) * es0)
-            if _reaches_body(part) or out[part].max() > out[seed]:
+            if (_reaches_body(part) or part[-1, :].any() or part[:, -1].any()
+                    or out[part].max() > out[seed]):
                 break
             depth += EAR_GRID
 

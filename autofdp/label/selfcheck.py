@@ -50,7 +50,8 @@ class Doubt:
 
 
 #: Doubt codes a rig may hold.
-DOUBT_CODES = ("mirror", "order", "proportions", "lips", "ears", "chin", "jaw", "symmetry",
+DOUBT_CODES = ("mirror", "order", "proportions", "lips", "ears", "chin", "jaw", "skull",
+               "symmetry",
                "views", "confidence", "hint")
 
 
@@ -244,6 +245,13 @@ JAW_WIDENING_REACH, JAW_WIDENING_STEP = 1.5, 0.05
 #: The jaw corners, each with its side (+1 the face's left).
 JAW_CORNERS = {"2.13": 1.0, "2.14": -1.0}
 
+#: The skull's points are on the head: the top of the head 11.4 and its back 11.6 farther
+#: than these many ES0 from the pupils' middle are beyond it (on a whole body's back). Corpus,
+#: goat, Suzannes, assimp's mannequin: at most 2.75 and 3.30 (Lee Perry-Smith; ICT 2.36 and
+#: 2.70); the Wuson bison's, on the hump of its back and at the back of its body: 4.17 and
+#: 6.44. Each limit sits about 1.25x from both.
+SKULL_REACH_LIMIT = {"11.4": 3.4, "11.6": 4.2}
+
 #: The ear points that :func:`_check_ears` looks at.
 EAR_POINTS = tuple(f"10.{k}" for k in range(1, 11))
 
@@ -280,7 +288,7 @@ def check_labelling(
     ids = set(landmark_points(rig))
     doubts: list[Doubt] = []
     for check in (_check_order, _check_mirror, _check_proportions, _check_lips, _check_ears,
-                  _check_confidence):
+                  _check_skull, _check_confidence):
         doubt = check(rig, points, ids)
         if doubt is not None:
             doubts.append(doubt)
@@ -440,6 +448,25 @@ def _check_ears(rig: Mapping, p: Mapping[str, np.ndarray], ids: set[str]) -> Dou
     worst = max(off, key=off.get)
     return Doubt("ears", f"ear points lie beyond the head (worst {worst} {off[worst]:.2f} ES0 "
                  f"from the nearer pupil > {EAR_REACH_LIMIT}): " + " ".join(fdps), fdps)
+
+
+def skull_from_eyes(p: Mapping[str, np.ndarray]) -> dict[str, float]:
+    """How far each skull point (:data:`SKULL_REACH_LIMIT`'s) lies from the pupils' middle,
+    ES0 (``p`` from :func:`face_points`: face frame in ES0); empty without the pupils."""
+    if not {"3.5", "3.6"} <= set(p):
+        return {}
+    middle = 0.5 * (p["3.5"] + p["3.6"])
+    return {i: float(np.linalg.norm(p[i] - middle)) for i in SKULL_REACH_LIMIT if i in p}
+
+
+def _check_skull(rig: Mapping, p: Mapping[str, np.ndarray], ids: set[str]) -> Doubt | None:
+    off = {i: v for i, v in skull_from_eyes(p).items() if v > SKULL_REACH_LIMIT[i]}
+    if not off:
+        return None
+    fdps = tuple(sorted(off, key=_sort_key))
+    return Doubt("skull", "the skull's points lie beyond the head (" + ", ".join(
+        f"{i} {off[i]:.2f} ES0 from the pupils' middle > {SKULL_REACH_LIMIT[i]}" for i in fdps)
+        + ")", fdps)
 
 
 def jaw_widening(p: Mapping[str, np.ndarray], widths: Mapping[str, np.ndarray]

@@ -1,0 +1,49 @@
+"""The ear beside a broad neck (:func:`autofdp.label.head_points.ear_bump`).
+
+The ear search looks at how far out sideways the head is on a grid of rays beside and behind
+the eyes (rows up the head, columns forward). On a human head the ear is the outermost part;
+on a whole animal's body the neck and shoulders reach farther out, below and behind the ears
+(the Wuson bison: 1.36-1.5 ES0 against its ears' 1.28), and the ear is the bump that stands
+out on its own.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from autofdp.label.head_points import EAR_DEPTH, ear_bump
+
+
+def _side(ny: int = 40, nz: int = 50) -> np.ndarray:
+    """A head's side 1.0 out (ES0) with an ear: a dome 0.3 high, rows 25-31, columns 30-36."""
+    rows, cols = np.mgrid[0:ny, 0:nz]
+    ear = 0.3 - 0.02 * ((rows - 28) ** 2 + (cols - 33) ** 2)
+    return 1.0 + np.clip(ear, 0.0, None)
+
+
+def test_the_outermost_part_is_the_ear_on_a_head():
+    side = _side()
+    bump = ear_bump(side)
+    assert bump is not None and bump[28, 33] and bump.sum() < 30
+    assert side[bump].min() >= side.max() - EAR_DEPTH
+
+
+def test_the_ear_beside_a_broader_neck():
+    """A neck rising toward the grid's lower back corner to 1.5 ES0 (beyond the ear's 1.3):
+    the outermost part is the neck, reaching the grid's edges; the ear is found, not the neck
+    (without the rule, the outermost part was taken: the bison's ears on its shoulders)."""
+    side = _side()
+    rows, cols = np.mgrid[0:40, 0:50]
+    neck = 1.5 - 0.02 * (rows + cols)
+    side = np.maximum(side, neck)
+    assert side.max() > 1.45 and side[28, 33] == 1.3
+    bump = ear_bump(side)
+    assert bump is not None and bump[28, 33], "the ear"
+    assert not bump[0, :].any() and not bump[:, 0].any(), "not the neck"
+
+
+def test_no_bump_on_a_neck_alone():
+    """Only a neck rising out of the grid's edges and a flat side: no ear."""
+    rows, cols = np.mgrid[0:40, 0:50]
+    side = np.maximum(1.0, 1.5 - 0.02 * (rows + cols))
+    assert ear_bump(side) is None
