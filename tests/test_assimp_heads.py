@@ -120,6 +120,14 @@ BISON_UPPER_LIP = [0.0, 0.58, -1.476]
 BISON_LOWER_LIP = [0.0, 0.523, -1.371]
 
 
+#: The middles of the bison's ears (mesh units, its own left ear at -X): the mean of the ear
+#: points 10.1-10.9 (odd) and 10.2-10.10 (even) that the ear search beside its broad neck
+#: found (``head_points.ear_bump``), checked by eye on close-up renders (front, side, below,
+#: three-quarter) to sit on its small ears behind the horns, not on the neck or shoulders.
+#: Every ear point lies within 0.22 ES of its ear's middle (the ears are about 0.3 ES high).
+BISON_EARS = {"left": [-0.313, 1.037, -1.144], "right": [0.313, 1.037, -1.145]}
+
+
 @pytest.mark.slow
 def test_the_bison_says_it_cannot_label(tmp_path, capsys):
     """The Wuson bison (``OBJ/WusonOBJ.obj``, whole body, untextured): the landmark model sees
@@ -134,8 +142,12 @@ def test_the_bison_says_it_cannot_label(tmp_path, capsys):
     behind 8.1: a ``lips`` doubt), goes onto the lower jaw's front (8.2 within 0.1 ES of
     :data:`BISON_LOWER_LIP`), the chin, which the template put on the hanging dewlap (a
     ``chin`` doubt: the profile below the lower lip breaks), onto the jaw's underside
-    (within 0.1 ES of the lower lip's height, in front of the corners). The ears still land
-    on its shoulders (``ears``), the jaw corners far behind the mouth's: exit 2, no rig."""
+    (within 0.1 ES of the lower lip's height, in front of the corners). Its ears, which the
+    side search put on its shoulders (``ears``: a neck and shoulders broader than the ears),
+    are the bumps beside them (every ear point within 0.3 ES of :data:`BISON_EARS`). Its jaw
+    corners on the cheek at the mouth's height, in front of the neck (``jaw``: the head
+    behind them 0.94 ES0 farther out) and its skull points on its back's hump and its body's
+    back (``skull``) are not yet placed: exit 2, no rig."""
     from autofdp.geometry.normals import vertex_normals
     from autofdp.io.mesh import load_mesh
     from autofdp.label.geometry_hints import shape_hint_sets
@@ -169,8 +181,12 @@ def test_the_bison_says_it_cannot_label(tmp_path, capsys):
     chin = np.asarray(shaped["fdp"]["2.1"]["position"])
     corners_z = 0.5 * (picks["left_mouth_corner"][2] + picks["right_mouth_corner"][2])
     assert abs(chin[1] - lower_lip[1]) / es < 0.1 and chin[2] < corners_z, chin  # -Z: front
-    assert [d["code"] for d in shaped["labelling"]["doubts"]] == ["ears"], \
-        shaped["labelling"]["doubts"]
+    for side, ids in (("left", range(1, 11, 2)), ("right", range(2, 11, 2))):
+        for k in ids:
+            ear = np.asarray(shaped["fdp"][f"10.{k}"]["position"])
+            assert np.linalg.norm(ear - BISON_EARS[side]) / es < 0.3, (k, ear)
+    doubts = {d["code"]: d["fdps"] for d in shaped["labelling"]["doubts"]}
+    assert doubts == {"skull": ["11.4", "11.6"], "jaw": ["2.13", "2.14"]}, doubts
     status, rig, err = _label(mesh_path, capsys)
     assert status == 2, (status, rig and rig["labelling"]["doubts"])
     assert "no face found" in err

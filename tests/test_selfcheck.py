@@ -393,6 +393,20 @@ def test_ears_beyond_the_head_are_doubted():
     assert set(doubts[0].fdps) == {"10.5", "10.6"}
 
 
+def test_skull_points_beyond_the_head_are_doubted():
+    """ICT's back of the head 11.6 moved 2 ES0 farther back (as the Wuson bison's went, onto
+    the back of its body, 6.44 ES0 from the pupils' middle): a ``skull`` doubt naming it; as
+    labelled ICT has none (11.4 2.36, 11.6 2.70 ES0 from the pupils' middle)."""
+    _, rig = labelled("ict")
+    p = selfcheck.face_points(rig)
+    reach = selfcheck.skull_from_eyes(p)
+    assert set(reach) == {"11.4", "11.6"} and max(reach.values()) < 2.8
+    moved = _moved(rig, lambda fdp, q: q - [0.0, 0.0, 2.0] if fdp == "11.6" else q)
+    doubts = check_labelling(moved)
+    assert [d.code for d in doubts] == ["skull"], doubts
+    assert doubts[0].fdps == ("11.6",)
+
+
 def test_a_lower_lip_behind_the_upper_lip_is_doubted():
     """The bundled face's lower lip's middle 8.2 and 2.3 moved 0.6 ES0 back (as the Wuson
     bison's stayed by its mouth corners under its overhanging muzzle, 0.54 behind the upper
