@@ -32,8 +32,9 @@ class Doubt:
     Attributes
     ----------
     code : str
-        What failed: ``mirror``, ``order``, ``proportions``, ``symmetry``, ``views``,
-        ``confidence`` or ``hint``.
+        What failed: one of :data:`DOUBT_CODES` (``mirror``, ``order``, ``proportions``,
+        ``lips``, ``ears``, ``chin``, ``jaw``, ``skull``, ``symmetry``, ``views``,
+        ``confidence`` or ``hint``).
     message : str
         One line for the user: what is wrong and what to do.
     fdps : tuple of str
