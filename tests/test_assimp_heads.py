@@ -127,6 +127,12 @@ BISON_LOWER_LIP = [0.0, 0.523, -1.371]
 #: Every ear point lies within 0.22 ES of its ear's middle (the ears are about 0.3 ES high).
 BISON_EARS = {"left": [-0.313, 1.037, -1.144], "right": [0.313, 1.037, -1.145]}
 
+#: The top of the bison's head 11.4 (mesh units): the head's top on the midline straight above
+#: its ears, behind its horns (``head_points._skull_on_head``; the ray down the middle of the
+#: whole body had met its back's hump, 4.17 ES0 from the pupils), checked by eye on close-ups
+#: (front, side, below, three-quarter), not picked independently of the code.
+BISON_HEAD_TOP = [0.0, 1.225, -1.189]
+
 
 @pytest.mark.slow
 def test_the_bison_says_it_cannot_label(tmp_path, capsys):
@@ -146,8 +152,10 @@ def test_the_bison_says_it_cannot_label(tmp_path, capsys):
     side search put on its shoulders (``ears``: a neck and shoulders broader than the ears),
     are the bumps beside them (every ear point within 0.3 ES of :data:`BISON_EARS`). Its jaw
     corners on the cheek at the mouth's height, in front of the neck (``jaw``: the head
-    behind them 0.94 ES0 farther out) and its skull points on its back's hump and its body's
-    back (``skull``) are not yet placed: exit 2, no rig."""
+    behind them 0.94 ES0 farther out) are not yet placed: exit 2, no rig. Its skull's
+    points, which went onto its back's hump and its body's back end (``skull``), are the top
+    of its head above its ears (within 0.15 ES of :data:`BISON_HEAD_TOP`) and missing (the
+    back of its head joins its body)."""
     from autofdp.geometry.normals import vertex_normals
     from autofdp.io.mesh import load_mesh
     from autofdp.label.geometry_hints import shape_hint_sets
@@ -186,7 +194,10 @@ def test_the_bison_says_it_cannot_label(tmp_path, capsys):
             ear = np.asarray(shaped["fdp"][f"10.{k}"]["position"])
             assert np.linalg.norm(ear - BISON_EARS[side]) / es < 0.3, (k, ear)
     doubts = {d["code"]: d["fdps"] for d in shaped["labelling"]["doubts"]}
-    assert doubts == {"skull": ["11.4", "11.6"], "jaw": ["2.13", "2.14"]}, doubts
+    assert doubts == {"jaw": ["2.13", "2.14"]}, doubts
+    head_top = np.asarray(shaped["fdp"]["11.4"]["position"])
+    assert np.linalg.norm(head_top - BISON_HEAD_TOP) / es < 0.15, head_top
+    assert "11.6" not in shaped["fdp"] and "joins a body" in shaped["missing"]["11.6"]
     status, rig, err = _label(mesh_path, capsys)
     assert status == 2, (status, rig and rig["labelling"]["doubts"])
     assert "no face found" in err

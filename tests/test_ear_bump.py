@@ -10,6 +10,7 @@ out on its own.
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from autofdp.label.head_points import EAR_DEPTH, ear_bump
 
@@ -47,3 +48,32 @@ def test_no_bump_on_a_neck_alone():
     rows, cols = np.mgrid[0:40, 0:50]
     side = np.maximum(1.0, 1.5 - 0.02 * (rows + cols))
     assert ear_bump(side) is None
+
+
+def test_skull_points_on_a_whole_body_go_onto_the_head():
+    """Rays that met a body's back beyond the head (its hump 4.2, its back end 6.4 ES0 from
+    the pupils, ES0 = 1): 11.6 is missing (the head joins the body), 11.4 is the head's top
+    straight above the ears (where the ray down at the ears' depth meets it)."""
+    from autofdp.label.fdp_map import FdpEstimate
+    from autofdp.label.head_points import _skull_on_head
+
+    pupils = np.zeros(3)
+    ears = {"10.1": FdpEstimate(np.array([1.2, 0.3, -1.0]), 0.35, "geometry"),
+            "10.2": FdpEstimate(np.array([-1.2, 0.3, -1.2]), 0.35, "geometry")}
+    casts = []
+
+    def cast(origins, direction):
+        casts.append(origins)
+        return np.array([[0.0, 0.9, origins[0, 2]]]), np.zeros(1, bool)
+
+    missing: dict[str, str] = {}
+    vertices = np.array([[0.0, 1.5, -4.0], [0.0, -2.0, -6.4]])
+    top, back = _skull_on_head(cast, np.array([[0.0, 1.1, -4.0]]), np.array([[0.0, 0.0, -6.4]]),
+                               pupils, ears, missing, vertices, 1.0)
+    assert np.isnan(back).all() and "joins a body" in missing["11.6"]
+    assert top[0] == pytest.approx([0.0, 0.9, -1.1]) and "11.4" not in missing
+    # A head whose points are on it is left alone (no ray cast).
+    casts.clear()
+    kept = _skull_on_head(cast, np.array([[0.0, 2.0, -1.2]]), np.array([[0.0, 0.0, -2.7]]),
+                          pupils, ears, {}, vertices, 1.0)
+    assert not casts and kept[0][0, 1] == 2.0 and kept[1][0, 2] == -2.7

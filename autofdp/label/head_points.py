@@ -13,6 +13,10 @@ import numpy as np
 from scipy import ndimage
 
 from autofdp.label.fdp_map import FdpEstimate
+from autofdp.label.selfcheck import SKULL_REACH_LIMIT
+
+#: The ear points, the face's left then right.
+EAR_IDS = tuple(f"10.{k}" for k in range(1, 11))
 
 #: Confidence of points placed by these geometric rules (a reviewer should check them).
 GEOMETRY_CONFIDENCE = 0.35
@@ -179,6 +183,35 @@ def _ear_points(
     return {"10.2": top, "10.4": back, "10.6": bottom, "10.8": lower, "10.10": upper}
 
 
+def _beyond_head(point: np.ndarray, fdp: str, pupils: np.ndarray, es0: float) -> bool:
+    """A skull point farther from the pupils' middle than the self-check allows (a whole
+    body's back, not the head's: :data:`~autofdp.label.selfcheck.SKULL_REACH_LIMIT`)."""
+    return bool(np.linalg.norm(point - pupils) > SKULL_REACH_LIMIT[fdp] * es0)
+
+
+def _skull_on_head(cast: Cast, top: np.ndarray, back: np.ndarray, pupils: np.ndarray,
+                   found: dict[str, FdpEstimate], missing: dict[str, str], v: np.ndarray,
+                   es0: float) -> tuple[np.ndarray, np.ndarray]:
+    """The top 11.4 and back 11.6 of the head (``(1, 3)`` each, face frame; nan where there is
+    none, with the reason in ``missing``) where the rays down the middle of the head and
+    forward at eye level met a whole body beyond the head (the Wuson bison: its back's hump,
+    its body's back end). The head's back then joins the body: 11.6 is missing. Its top is
+    straight above the ears (the crown above the ear canals) where the ears were found."""
+    if _beyond_head(back[0], "11.6", pupils, es0):
+        back = np.full((1, 3), np.nan)
+        missing["11.6"] = "the back of the head joins a body (no back of the skull to see)"
+    if _beyond_head(top[0], "11.4", pupils, es0):
+        ears = [found[i].point for i in EAR_IDS if i in found]
+        top = np.full((1, 3), np.nan)
+        if ears:
+            z = float(np.mean([p[2] for p in ears]))
+            top, _ = cast(np.array([[0.0, v[:, 1].max() + es0, z]]), np.array([0.0, -1.0, 0.0]))
+        if not np.isfinite(top).all() or _beyond_head(top[0], "11.4", pupils, es0):
+            top = np.full((1, 3), np.nan)
+            missing["11.4"] = "the top of the head is not found above the ears (a whole body)"
+    return top, back
+
+
 def head_points(
     face_vertices: np.ndarray,
     rim: np.ndarray,
@@ -207,6 +240,7 @@ def head_points(
     missing : dict of FDP id to reason
     """
     v = face_vertices
+    pupils = 0.5 * (fdp["3.5"] + fdp["3.6"]) if {"3.5", "3.6"} <= set(fdp) else None
     found: dict[str, FdpEstimate] = {}
     missing: dict[str, str] = {}
     for side in (1.0, -1.0):
@@ -233,6 +267,8 @@ def head_points(
         middle_z = 0.5 * (v[head, 2].max() + v[head, 2].min())
         top, _ = cast(np.array([[0.0, v[:, 1].max() + es0, middle_z]]), np.array([0.0, -1.0, 0.0]))
         back, _ = cast(np.array([[0.0, 0.0, v[:, 2].min() - es0]]), np.array([0.0, 0.0, 1.0]))
+        if pupils is not None:
+            top, back = _skull_on_head(cast, top, back, pupils, found, missing, v, es0)
         for fdp, point in (("11.4", top[0]), ("11.6", back[0])):
             if np.isfinite(point).all():
                 found[fdp] = FdpEstimate(point, GEOMETRY_CONFIDENCE, "geometry")
