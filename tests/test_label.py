@@ -234,10 +234,10 @@ def test_invariant_to_rotation_scale_and_translation(name):
 @needs_shared
 def test_a_full_body_auto_orients_on_its_face_not_its_chest():
     """MakeHuman's whole body with --auto-orient: the window search for a small face found its
-    chest (BlazeFace 0.65) bigger than its face, and the body upside down, whose whole view the
-    landmark model took weakly (facing 0.31), was kept: exit 2, no face found. Each window's
-    few faces are now looked at and a weak whole view does not end the search. The labels are
-    those of the body as it stands (measured: median 0.28 %, largest 1.97 % of ES0)."""
+    chest (BlazeFace 0.65) bigger than its face, so only the body upside down (its window's
+    face taken by the landmark model at facing 0.31) was kept: exit 2, no face found. Each
+    window's few faces are now looked at. The labels are those of the body as it stands
+    (measured: median 0.28 %, largest 1.97 % of ES0)."""
     mesh, base = labelled("makehuman")
     rig = label_mesh(mesh, LabelOptions(auto_orient=True))
     values = np.array(list(_fdp_errors(base, rig, lambda p: p).values()))

@@ -25,10 +25,6 @@ logger = logging.getLogger(__name__)
 
 #: Minimum BlazeFace score to accept a face.
 MIN_FACE_SCORE = 0.5
-#: A whole view's facing score (:func:`_facing_score`) that ends the search for the face's
-#: orientation; below it the search of image windows for a small face runs too, and the better
-#: of the two is kept.
-CONFIRMED_FACING = 0.45
 #: How many of a view's distinct faces the search for a small face looks at.
 SMALL_FACE_CANDIDATES = 3
 
@@ -179,7 +175,6 @@ def choose_orientation(
     with Renderer(render_view(mesh, surface) if surface.changed else mesh, size, size,
                   vertex_colors) as renderer:
         views = []
-        first = None  # the whole views' scores, when they confirm a face only weakly
         for rotation in axis_orientations():
             vertices = mesh.vertices @ rotation.T
             camera = framing_camera(vertices[used], np.array([0.0, 0.0, -1.0]),
@@ -204,19 +199,9 @@ def choose_orientation(
                         facing[k] = score
                         found[k] = replace(found[k], box=box)
             # A whole view of a body can score 0.5 on its torso; only a face the landmark
-            # model confirms surely ends the search: MakeHuman's whole body upside down was
-            # "confirmed" weakly (a nose barely before the eyes), and its face, small in the
-            # right way up, was never looked for.
-            logger.debug("orientation stage (small faces %s): detector %s, facing %s", small_faces,
-                         np.round(scores, 2), np.round(facing, 2))
-            if facing.max() >= CONFIRMED_FACING:
+            # model confirms ends the search.
+            if facing.max() > 0:
                 break
-            if facing.max() > 0 and not small_faces:
-                first = (facing.copy(), scores.copy(), found)
-        if facing.max() < CONFIRMED_FACING and first is not None and \
-                first[0].max() >= facing.max():
-            facing, scores, found = first
-            small_faces = False
         best = int(np.argmax(facing)) if facing.max() > 0 else int(np.argmax(scores))
         logger.debug("orientation scores: detector %s, facing %s", np.round(scores, 2),
                      np.round(facing, 2))
