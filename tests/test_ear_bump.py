@@ -77,3 +77,34 @@ def test_skull_points_on_a_whole_body_go_onto_the_head():
     kept = _skull_on_head(cast, np.array([[0.0, 2.0, -1.2]]), np.array([[0.0, 0.0, -2.7]]),
                           pupils, ears, {}, vertices, 1.0)
     assert not casts and kept[0][0, 1] == 2.0 and kept[1][0, 2] == -2.7
+
+
+def test_the_spine_pivot_without_ears_is_below_the_eyes():
+    """A skull without ears (rays from the side meet nothing): 7.1 is 1.5 ES0 below the eyes
+    and 1.3 ES0 behind the outer eye corners. The skull points' loop once reused the name of
+    the labelled points, so the pivot was placed 1.5 ES0 below the frame's origin instead."""
+    from autofdp.label.head_points import head_points
+
+    centre, radius = np.array([0.0, 0.8, -1.2]), 1.3
+
+    def cast(origins: np.ndarray, direction: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Rays against a sphere (the skull); sideways rays miss (no ears)."""
+        d = direction / np.linalg.norm(direction)
+        oc = origins - centre
+        b = oc @ d
+        disc = b ** 2 - ((oc ** 2).sum(1) - radius ** 2)
+        t = -b - np.sqrt(np.where(disc >= 0, disc, np.nan))
+        hits = origins + t[:, None] * d
+        if abs(d[0]) > 0.5:
+            hits[:] = np.nan
+        return hits, np.zeros(len(origins), bool)
+
+    u, w = np.mgrid[0:40, 0:80]
+    theta, phi = np.pi * (u.ravel() + 0.5) / 40, 2 * np.pi * w.ravel() / 80
+    v = centre + radius * np.stack(
+        [np.sin(theta) * np.cos(phi), np.cos(theta), np.sin(theta) * np.sin(phi)], axis=1)
+    eyes = {"3.5": np.array([0.5, 0.9, 0.0]), "3.6": np.array([-0.5, 0.9, 0.0]),
+            "3.7": np.array([0.8, 0.9, 0.0])}
+    found, missing = head_points(v, np.zeros(len(v), bool), eyes, 1.0, cast)
+    assert "10.5" in missing and "11.4" in found
+    assert found["7.1"].point == pytest.approx([0.0, 0.9 - 1.5, -1.3])

@@ -269,9 +269,9 @@ def head_points(
         back, _ = cast(np.array([[0.0, 0.0, v[:, 2].min() - es0]]), np.array([0.0, 0.0, 1.0]))
         if pupils is not None:
             top, back = _skull_on_head(cast, top, back, pupils, found, missing, v, es0)
-        for fdp, point in (("11.4", top[0]), ("11.6", back[0])):
+        for skull_id, point in (("11.4", top[0]), ("11.6", back[0])):
             if np.isfinite(point).all():
-                found[fdp] = FdpEstimate(point, GEOMETRY_CONFIDENCE, "geometry")
+                found[skull_id] = FdpEstimate(point, GEOMETRY_CONFIDENCE, "geometry")
     else:
         missing["11.4"] = missing["11.6"] = "mesh has no back of the head (a face mask)"
     missing["11.5"] = "hair thickness needs a separate hair surface; none is labelled"
