@@ -338,6 +338,50 @@ def test_ict_teeth_are_rigid_top_with_the_skull_bottom_with_the_jaw():
     assert np.mean(still) > np.mean(turned) + 0.1 * corners
 
 
+def _pinned(mesh, deformer: Deformer, fap: int, only: np.ndarray | None = None) -> np.ndarray:
+    """The motion check's pinned vertices of ``fap`` alone at 512 (among ``only``, if given): a
+    vertex moving < 20 % of its neighbours' mean where that mean is > 30 % of the largest
+    motion."""
+    faces = mesh.faces
+    n = len(mesh.vertices)
+    edges = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
+    mean = np.zeros(n)
+    count = np.zeros(n)
+    motion = np.linalg.norm(_move(deformer, fap, 512), axis=1)
+    for a, b in ((edges[:, 0], edges[:, 1]), (edges[:, 1], edges[:, 0])):
+        np.add.at(mean, a, motion[b])
+        np.add.at(count, a, 1.0)
+    mean /= np.maximum(count, 1.0)
+    pinned = (mean > 0.3 * motion.max()) & (motion < 0.2 * mean)
+    if only is not None:
+        pinned &= np.isin(np.arange(n), only)
+    return np.flatnonzero(pinned)
+
+
+@pytest.mark.parametrize("name", ["ict", "canonical"])
+@pytest.mark.parametrize("fap", [55, 56])
+def test_no_vertex_is_held_still_beside_a_mouth_corner(name, fap):
+    # Beside a corner both lips are far and nearly as far: the side race turned from one lip's
+    # to the other's within one edge, and ICT held a vertex still beside each corner when the
+    # upper lip's side was lowered (the side factors are now averaged over two edges there).
+    # On the MediaPipe face the cut went on past the corner along the inner lip's last edge,
+    # which climbs out of the mouth, and cut the upper lip off the cheek above the corner.
+    mesh, _, deformer = rigged(name)
+    assert len(_pinned(mesh, deformer, fap)) == 0, _pinned(mesh, deformer, fap)
+
+
+@pytest.mark.parametrize("fap", [14, 15])
+def test_the_jaw_fades_over_more_than_one_edge_of_a_coarse_throat(fap):
+    # MakeHuman's throat edges are half an ES0 long under the chin; the jaw's fade to the neck
+    # fitted within one of them, a still vertex beside moving ones at every thrust and shift
+    # (the jaw's weights are now averaged over two edges within the fade). Its skin only: a
+    # helper strip's end (helper-hair, 18 vertices from neck to crown) spans the whole fade.
+    mesh, _, deformer = rigged("makehuman")
+    skin = connected_parts(mesh.faces, len(mesh.vertices))
+    largest = np.flatnonzero(skin == np.bincount(skin).argmax())
+    assert len(_pinned(mesh, deformer, fap, largest)) == 0
+
+
 @pytest.mark.parametrize("fap", [14, 15, 16, 17])
 def test_a_sliding_lip_drags_the_closed_lips_other_edge(fap):
     # The MediaPipe face's mouth is closed: triangles join the lips' edges. When the jaw thrust

@@ -367,7 +367,8 @@ SLIDING_FAPS = (14, 15, 16, 17)
 LIP_DRAG = 0.3
 
 
-def sticky_lips(tables: Mapping[int, facedeftable.FaceDefTable], lips: Barrier) -> None:
+def sticky_lips(tables: Mapping[int, facedeftable.FaceDefTable], lips: Barrier,
+                rep: np.ndarray | None = None) -> None:
     """Where the lips are joined by triangles, a sliding lip drags the other's edge (in place).
 
     A mesh with a closed mouth (the MediaPipe face, the bundled face) joins the lips' edges by
@@ -384,6 +385,9 @@ def sticky_lips(tables: Mapping[int, facedeftable.FaceDefTable], lips: Barrier) 
     lips : Barrier
         The lips' barrier (its ``cut_edges``: an upper-lip vertex and the lower-lip vertex it
         is joined to, file order).
+    rep : (n,) int, optional
+        Each file vertex's welded representative (``GeodesicSolver.rep``): the cut joins
+        representatives, and every copy of a dragged vertex goes with it (a triangle soup).
     """
     if len(lips.cut_edges) == 0:
         return
@@ -408,6 +412,13 @@ def sticky_lips(tables: Mapping[int, facedeftable.FaceDefTable], lips: Barrier) 
         if len(moved) == 0:
             continue
         motion[moved] = drag[larger]
+        if rep is not None:
+            copies = np.flatnonzero(np.isin(rep, moved) & (np.arange(len(rep)) != rep))
+            if len(copies):
+                size = max(size, int(copies.max()) + 1)
+                motion = np.concatenate([motion, np.zeros((size - len(motion), 3))])
+                motion[copies] = motion[rep[copies]]
+                moved = np.concatenate([moved, copies])
         new = np.setdiff1d(moved, table.vertices)
         table.vertices = np.concatenate([table.vertices, new])
         table.motion = motion[table.vertices]
@@ -424,7 +435,7 @@ def make_tables(builder: RegionBuilder, rig: Mapping, regions: Mapping, rots: Ma
     jaw_carries(tables, rots, builder.frame)
     for barrier in builder.barriers:
         if barrier.name == "lips":
-            sticky_lips(tables, barrier)
+            sticky_lips(tables, barrier, builder.solver.rep)
     eyeball_tables(tables, rots, rig, builder.vertices)
     carry(tables, None)
     return tables

@@ -44,8 +44,11 @@ def extend_path(vertices: np.ndarray, edges: np.ndarray, path: np.ndarray,
                 length: float) -> tuple[np.ndarray, int, int]:
     """Continue a path straight on past both ends along mesh edges.
 
-    At each end, step to the neighbour whose direction is closest to the path's last direction
-    (within 60 degrees) until ``length`` is covered.
+    At each end, step to the neighbour whose direction is closest to the line from the path's
+    other end to this one (within 60 degrees) until ``length`` is covered: past a lip corner the
+    cut goes on along the mouth, past an eye corner along the eye. Not along the path's last
+    edge: a lip's inner contour climbs out of the mouth to the corner point on the skin, and
+    continuing that edge cut the upper lip off the cheek above the corner (the MediaPipe face).
 
     Parameters
     ----------
@@ -74,10 +77,9 @@ def extend_path(vertices: np.ndarray, edges: np.ndarray, path: np.ndarray,
         added: list[int] = []
         covered = 0.0
         used = set(seq)
+        t = vertices[seq[-1]] - vertices[seq[0]]
         while covered < length and len(added) < 64:
-            p, prev = (added[-1], added[-2] if len(added) > 1 else seq[-1]) if added else \
-                (seq[-1], seq[-2])
-            t = vertices[p] - vertices[prev]
+            p = added[-1] if added else seq[-1]
             nbrs = both[starts[p]:ends[p], 1]
             nbrs = np.array([q for q in nbrs.tolist() if q not in used], dtype=np.int64)
             if len(nbrs) == 0 or np.linalg.norm(t) == 0:

@@ -73,6 +73,10 @@ logger = logging.getLogger(__name__)
 MIDLINE_BAND = 0.1
 #: Width of the fade between the sides of a barrier, in the barrier's unit (see BARRIERS).
 BARRIER_BAND = 0.12
+#: Times the side factors are averaged over their neighbours (:meth:`RegionBuilder._smoothed_side`).
+SIDE_SMOOTHING = 2
+#: Side factors below this are 0 after the averaging.
+SIDE_TRACE = 0.05
 
 #: The barriers: name; the cut's waypoints (face-right to face-left along the upper contour, so
 #: the upper side is on the path's left); the lower contour's waypoints (not cut: on a mesh with a
@@ -473,10 +477,52 @@ class RegionBuilder:
             # inf - inf (far from both) is nan: far from the feature, no restriction.
             up_factor = np.nan_to_num(smoothstep((d_low - d_up) / band), nan=1.0)
             low_factor = np.nan_to_num(smoothstep((d_up - d_low) / band), nan=1.0)
+            # Only where neither side is nearer by a band: a vertex plainly on one side keeps
+            # that side's 1 and the other's 0.
+            plain = np.abs(d_low - d_up) >= band
+            up_factor = np.where(plain, up_factor, self._smoothed_side(up_factor))
+            low_factor = np.where(plain, low_factor, self._smoothed_side(low_factor))
         waypoints = next(b for b in BARRIERS if b[0] == name)[1:3]
         self._guard(up_factor, low_factor, path, lower_path, unit, waypoints)
         return Barrier(name, path, cuts, tuple(up_fdps), tuple(low_fdps), up_factor, low_factor,
                        d_up, d_low, np.asarray(lower_path, np.int64))
+
+    def _smoothed_side(self, factor: np.ndarray) -> np.ndarray:
+        """``factor`` (n,) averaged :data:`SIDE_SMOOTHING` times (:meth:`neighbour_average`).
+
+        Near a corner both sides are far and nearly as far, and their difference can turn
+        from one side's to the other's within one edge of a coarse or sharply curved lip: a
+        vertex held at 0 between moving neighbours.
+        """
+        out = self.neighbour_average(factor, SIDE_SMOOTHING)
+        # The average's last few per cent would leak a trace of one lip's motion onto the
+        # other near a corner; the sides stay exactly apart.
+        return np.where(out < SIDE_TRACE, 0.0, out)
+
+    def neighbour_average(self, field: np.ndarray, times: int) -> np.ndarray:
+        """A per-vertex ``field`` (n,) averaged over each vertex and its neighbours ``times`` times.
+
+        The neighbours are those of the cut graph (never across a lip or lid cut); duplicates
+        of one welded vertex share the largest of their values. A fade that fits in one edge
+        of a coarse mesh spreads over ``times`` edges either way; on a fine mesh it hardly
+        changes.
+
+        Returns
+        -------
+        (n,) float64
+            File order.
+        """
+        graph = self.cut_solver.graph
+        n = graph.shape[0]
+        joined = ((graph + sp.identity(n)) > 0).astype(np.float64)
+        mean = sp.diags(1.0 / np.asarray(joined.sum(axis=1)).ravel()) @ joined
+        rep = self.solver.rep
+        welded = np.full(n, -np.inf)
+        np.maximum.at(welded, rep, np.asarray(field, np.float64))
+        welded[~np.isfinite(welded)] = 0.0
+        for _ in range(times):
+            welded = mean @ welded
+        return welded[rep]
 
     def _guard(self, up_factor: np.ndarray, low_factor: np.ndarray, path: np.ndarray,
                lower_path: np.ndarray, unit: str,

@@ -500,6 +500,10 @@ def jaw_rotation(builder: RegionBuilder, rig: Mapping, labels: np.ndarray,
         if barrier.name == "lips":
             w = jaw_around_mouth(builder, barrier, w)
     w *= head_w
+    # Where the plane, the condyles' or the neck's fade fit within an edge or two (MakeHuman's
+    # half-ES0 throat edges), a vertex was held still beside its moving neighbours.
+    # Only within the fade: what turns fully with the jaw (the chin) or not at all stays so.
+    w = np.where((w > 0.0) & (w < 1.0), builder.neighbour_average(w, JAW_SMOOTHING), w)
     # Teeth, gums and tongue: each tooth with the jaw or the skull, the gums split between.
     inside, inside_w = mouth_part_weights(builder, labels, int(labels[chin_id]), w)
     if len(inside):
@@ -513,6 +517,10 @@ def jaw_rotation(builder: RegionBuilder, rig: Mapping, labels: np.ndarray,
     rate = _jaw_rate(chin_face - np.array([0.0, height, depth]), mns0)
     entry = _entry("2.1", "jaw", hinge, frame.axes[0], rate, ids, w)
     return entry, note
+
+
+#: Times the jaw's weights are averaged over each vertex's neighbours (never across the lips).
+JAW_SMOOTHING = 2
 
 
 #: The eyelids: side -> (upper FAP, upper FDP, lower FAP, lower FDP, the two corners, barrier,
