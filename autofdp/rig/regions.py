@@ -477,9 +477,9 @@ class RegionBuilder:
             # inf - inf (far from both) is nan: far from the feature, no restriction.
             up_factor = np.nan_to_num(smoothstep((d_low - d_up) / band), nan=1.0)
             low_factor = np.nan_to_num(smoothstep((d_up - d_low) / band), nan=1.0)
-            # Only where neither side is nearer by a band: a vertex plainly on one side keeps
-            # that side's 1 and the other's 0.
-            plain = np.abs(d_low - d_up) >= band
+            # Not on the sides' own lines: the cut's two edges and the FDPs keep the race's
+            # factors, so the lips (lids) stay exactly apart across the cut.
+            plain = (d_up == 0.0) | (d_low == 0.0)
             up_factor = np.where(plain, up_factor, self._smoothed_side(up_factor))
             low_factor = np.where(plain, low_factor, self._smoothed_side(low_factor))
         waypoints = next(b for b in BARRIERS if b[0] == name)[1:3]
