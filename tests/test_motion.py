@@ -382,6 +382,16 @@ def test_the_jaw_fades_over_more_than_one_edge_of_a_coarse_throat(fap):
     assert len(_pinned(mesh, deformer, fap, largest)) == 0
 
 
+@pytest.mark.parametrize("fap", [33, 34])
+def test_a_raised_middle_brow_leaves_no_vertex_still_beside_the_outer_brow(fap):
+    # blend_group's valley around another point of the group: each share falls as the
+    # distance's SHEPARD_POWER; squared, the valley around MakeHuman's outer brow point (a long
+    # and a short edge beside it) held the vertex on the short edge still while the ones beyond
+    # moved (0.06 against 0.58-0.76 of the largest motion).
+    mesh, _, deformer = rigged("makehuman")
+    assert len(_pinned(mesh, deformer, fap)) == 0
+
+
 @pytest.mark.parametrize("fap", [14, 15, 16, 17])
 def test_a_sliding_lip_drags_the_closed_lips_other_edge(fap):
     # The MediaPipe face's mouth is closed: triangles join the lips' edges. When the jaw thrust

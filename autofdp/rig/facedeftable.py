@@ -237,8 +237,12 @@ def carried_weights(regions: Sequence) -> tuple[np.ndarray, np.ndarray]:
     return order, envelope[np.searchsorted(ids, order)]
 
 
-#: Exponent of the inverse-distance (Shepard) share between the FDPs of one group.
-SHEPARD_POWER = 2.0
+#: Exponent of the inverse-distance (Shepard) share between the FDPs of one group. Around
+#: another point of the group a share falls as the distance to that point to this power: the
+#: higher, the narrower its valley against the mesh's edges beside the point (squared, a vertex
+#: on a short edge beside MakeHuman's outer brow point stood still while those beyond moved);
+#: the lower, the steeper the cusp at the point itself (0.5: points an edge apart pinned).
+SHEPARD_POWER = 1.5
 
 
 def blend_group(regions: Sequence) -> list[np.ndarray]:
