@@ -400,15 +400,5 @@ def test_a_sliding_lip_drags_the_closed_lips_other_edge(fap):
     # is > 30 % of the largest motion; 19 such vertices over these four FAPs). Its edge now goes
     # LIP_DRAG of the way, and the driven lip's point still moves exactly by the value.
     mesh, rig, deformer = rigged("canonical")
-    faces = mesh.faces
-    n = len(mesh.vertices)
-    edges = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
-    mean = np.zeros(n)
-    count = np.zeros(n)
-    motion = np.linalg.norm(_move(deformer, fap, 512), axis=1)
-    for a, b in ((edges[:, 0], edges[:, 1]), (edges[:, 1], edges[:, 0])):
-        np.add.at(mean, a, motion[b])
-        np.add.at(count, a, 1.0)
-    mean /= np.maximum(count, 1.0)
-    pinned = (mean > 0.3 * motion.max()) & (motion < 0.2 * mean)
-    assert not pinned.any(), np.flatnonzero(pinned)
+    pinned = _pinned(mesh, deformer, fap)
+    assert len(pinned) == 0, pinned
