@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import hashlib
 import itertools
+import logging
 import os
 import time
 from pathlib import Path
@@ -663,3 +664,16 @@ def test_glb_with_two_textured_primitives_draws_both_from_one_atlas(tmp_path):
         assert len(colours) == 1, (face, colours)
         seen |= colours
     assert seen == {(255, 0, 0), (0, 0, 255)}
+
+
+def test_a_missing_texture_is_reported_once(tmp_path, caplog):
+    # The loader looks the material's maps up three times (the input files an output may not
+    # overwrite, the maps the faces use, the image to draw); each used to say the same line.
+    (tmp_path / "face.mtl").write_text("newmtl skin\nmap_Kd skin.png\n")
+    (tmp_path / "face.obj").write_text(
+        "mtllib face.mtl\nv 0 0 0\nv 1 0 0\nv 0 1 0\nvt 0 0\nvt 1 0\nvt 0 1\n"
+        "usemtl skin\nf 1/1 2/2 3/3\n")
+    with caplog.at_level(logging.WARNING):
+        load_mesh(tmp_path / "face.obj")
+    said = [r for r in caplog.records if "skin.png" in r.getMessage()]
+    assert len(said) == 1, [r.getMessage() for r in said]

@@ -412,7 +412,7 @@ def input_files(path: str | Path, texture: str | Path | None = None) -> list[Pat
                 libs = [line[6:].decode("utf-8", "replace").strip() for line in handle
                         if line.startswith(b"mtllib")]
             files += [m for lib in libs if (m := find_beside(path.parent, lib)) is not None]
-            files += list(mtl_diffuse_maps(path, libs).values())
+            files += list(mtl_diffuse_maps(path, libs, warn=False).values())
         elif suffix == ".gltf":
             document = json.loads(path.read_text(encoding="utf-8", errors="replace"))
             for entry in document.get("buffers", []) + document.get("images", []):

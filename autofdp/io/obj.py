@@ -308,7 +308,7 @@ def _obj_material_image(
     path: Path, scan: _ObjText, face_material: np.ndarray
 ) -> Image.Image | None:
     """Diffuse map (``map_Kd``) of the material used by most faces that has one."""
-    maps = mtl_diffuse_maps(path, scan.mtllibs)
+    maps = mtl_diffuse_maps(path, scan.mtllibs, warn=False)  # _used_maps has said what is missing
     if not maps:
         return None
     used = np.bincount(face_material, minlength=len(scan.materials))
@@ -325,13 +325,18 @@ def _obj_material_image(
     return open_image(maps[textured[0][1]], path, explicit=False)
 
 
-def mtl_diffuse_maps(path: Path, mtllibs: list[str]) -> dict[str, Path]:
-    """Material name -> existing ``map_Kd`` image file, from the OBJ's MTL libraries."""
+def mtl_diffuse_maps(path: Path, mtllibs: list[str], *, warn: bool = True) -> dict[str, Path]:
+    """Material name -> existing ``map_Kd`` image file, from the OBJ's MTL libraries.
+
+    ``warn``: log a library or a texture that is not there (once per load: the loader looks
+    the maps up more than once).
+    """
     maps: dict[str, Path] = {}
     for lib in mtllibs:
         mtl = find_beside(path.parent, lib)
         if mtl is None:
-            logger.warning("%s: material library %r not found beside the file", path, lib)
+            if warn:
+                logger.warning("%s: material library %r not found beside the file", path, lib)
             continue
         material = ""
         for line in mtl.read_text(encoding="utf-8", errors="replace").splitlines():
@@ -341,9 +346,10 @@ def mtl_diffuse_maps(path: Path, mtllibs: list[str]) -> dict[str, Path]:
             elif len(parts) >= 2 and parts[0].lower() == "map_kd":
                 image = find_beside(mtl.parent, _strip_map_options(parts[1:]))
                 if image is None:
-                    logger.warning(
-                        "%s: texture %r named in %s not found", path, parts[-1], mtl.name
-                    )
+                    if warn:
+                        logger.warning(
+                            "%s: texture %r named in %s not found", path, parts[-1], mtl.name
+                        )
                 else:
                     maps.setdefault(material, image)
     return maps
