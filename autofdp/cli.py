@@ -9,6 +9,7 @@ error`` line with exit status 3 (``--debug`` adds the traceback). Progress goes 
 from __future__ import annotations
 
 import argparse
+import ctypes
 import json
 import logging
 import signal
@@ -356,6 +357,22 @@ def main(argv: Sequence[str] | None = None) -> int:
     except Terminated as exc:
         print(f"autofdp: stopped by {exc} (no partial output left)", file=sys.stderr)
         return 128 + exc.signum
+    except ctypes.ArgumentError as exc:
+        # A signal that arrives while ctypes converts a call's arguments (OpenGL's, in a render)
+        # reaches us wrapped: "argument 2: KeyboardInterrupt: ". It is still the signal.
+        text = str(exc)
+        if "KeyboardInterrupt" in text:
+            print("autofdp: interrupted (no partial output left)", file=sys.stderr)
+            return 130
+        if "Terminated" in text:  # Terminated's message is the signal's name
+            signum = signal.SIGHUP if "SIGHUP" in text else signal.SIGTERM
+            print(f"autofdp: stopped by {signum.name} (no partial output left)", file=sys.stderr)
+            return 128 + signum
+        if args.debug:
+            traceback.print_exc()
+        print(f"autofdp: internal error: ArgumentError: {text.splitlines()[0] if text else ''} "
+              "(run again with --debug for the traceback)", file=sys.stderr)
+        return 3
     except Exception as exc:  # a bug: one line, not a traceback, unless asked for
         if args.debug:
             traceback.print_exc()

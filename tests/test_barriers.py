@@ -168,13 +168,15 @@ def rig_data(name: str):
     return _data[name]
 
 
-def _moved(data: dict, fap: int, n: int) -> np.ndarray:
-    """Boolean (n,): the vertices FAP ``fap``'s table moves at all."""
+def _moved(data: dict, fap: int, n: int, along: np.ndarray | None = None) -> np.ndarray:
+    """Boolean (n,): the vertices FAP ``fap``'s table moves at all (``along``: in that
+    direction; the table is stored to 1e-6), or its rotation turns."""
     moved = np.zeros(n, bool)
     table = data["facedeftables"].get(str(fap))
     if table is not None:
         motion = np.asarray(table["motion"], float)
-        moved[np.asarray(table["vertices"], np.int64)[np.abs(motion).max(axis=1) > 0]] = True
+        size = np.abs(motion).max(axis=1) if along is None else np.abs(motion @ along) > 1e-5
+        moved[np.asarray(table["vertices"], np.int64)[size > 0]] = True
     turn = data.get("rotations", {}).get(str(fap))  # the lids and the jaw turn
     if turn is not None:
         weights = np.asarray(turn["weights"], float)
@@ -235,7 +237,10 @@ def test_upper_lid_faps_never_move_the_lower_lid_and_the_reverse(name, side):
     assert len(upper) >= least and len(lower) >= least, (how, len(upper), len(lower))
     up_fap, low_fap = UPPER_LID_FAPS[side], LOWER_LID_FAPS[side]
     assert {str(up_fap), str(low_fap)} <= set(data["facedeftables"]) | set(data["rotations"])
-    hit = np.flatnonzero(_moved(data, up_fap, n)[lower])
+    # The top lid's FAP turns its own lid only; its table draws the bottom lid toward the nose
+    # as the eye shuts (rig.assemble.blink_draws_lower_lid), never up or down.
+    vertical = np.asarray(rig["frame"]["y"], float)
+    hit = np.flatnonzero(_moved(data, up_fap, n, along=vertical)[lower])
     assert len(hit) == 0, f"FAP {up_fap} moves {side} lower-lid vertices {lower[hit][:10]} ({how})"
     hit = np.flatnonzero(_moved(data, low_fap, n)[upper])
     assert len(hit) == 0, f"FAP {low_fap} moves {side} upper-lid vertices {upper[hit][:10]} ({how})"

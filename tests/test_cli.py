@@ -176,3 +176,29 @@ def test_an_unforeseen_exception_is_one_line_and_exit_3(tmp_path, monkeypatch, c
     err = capsys.readouterr().err
     assert "Traceback (most recent call last)" in err and "_raise_internal" in err
     assert err.strip().splitlines()[-1].startswith("autofdp: internal error: ZeroDivisionError")
+
+
+@pytest.mark.parametrize("wrapped, code", [("KeyboardInterrupt: ", 130),
+                                           ("Terminated: SIGTERM", 143),
+                                           ("Terminated: SIGHUP", 129)])
+def test_a_signal_wrapped_by_ctypes_is_still_the_signal(monkeypatch, capsys, wrapped, code):
+    # A signal arriving while ctypes converts a call's arguments (OpenGL's, mid-render) is
+    # re-raised as ctypes.ArgumentError("argument 2: KeyboardInterrupt: "); the animate signal
+    # test once caught it there and got "internal error", exit 3, instead of the signal's exit.
+    import argparse
+    import ctypes
+
+    import autofdp.cli as cli
+
+    def raising(_args):
+        raise ctypes.ArgumentError(f"argument 2: {wrapped}")
+
+    def parser():
+        p = argparse.ArgumentParser()
+        p.set_defaults(func=raising, debug=False)
+        return p
+
+    monkeypatch.setattr(cli, "build_parser", parser)
+    assert cli.main([]) == code
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "no partial output left" in err[0]

@@ -310,3 +310,49 @@ def test_a_jaw_turned_past_the_series_turns_its_band_exactly() -> None:
                               np.array([1.0, 0.0, 0.0]), angle * weights[None])
         expected = flat.deform(values)[0] + turned[0] - vertices
         np.testing.assert_allclose(deformer.deform(values)[0], expected, rtol=0, atol=ATOL)
+
+
+def test_a_second_interval_moves_negative_values_by_its_own_factors(sphere: np.ndarray) -> None:
+    # MPEG-4's FaceDefTable with one interval border at 0: a value v < 0 moves by v * FAPU / 1024
+    # times motion_negative, v >= 0 by motion (the lower lip slides back only when lowered).
+    rig = synthetic_rig(sphere)
+    table = rig["facedeftables"]["31"]
+    ids, motion = np.asarray(table["vertices"]), np.asarray(table["motion"])
+    negative = motion + np.abs(motion[:, 1:2]) * np.array([0.0, 0.0, -0.5])
+    table["motion_negative"] = negative.tolist()
+    two = Deformer(sphere, rig)
+    scale = UNIT_SCALE[table["unit"]]
+    for value, factors in ((300.0, motion), (-300.0, negative)):
+        expected = sphere.copy()
+        expected[ids] += value * scale * factors
+        moved = two.deform(np.stack([values_with(f31=value), values_with(f31=value, f6=50.0)]))
+        np.testing.assert_allclose(moved[0], expected, rtol=0, atol=ATOL)
+        # the other FAPs add as before
+        one = Deformer(sphere, synthetic_rig(sphere))
+        np.testing.assert_allclose(moved[1] - moved[0],
+                                   one.deform_frame(values_with(f6=50.0)) - sphere, atol=ATOL)
+    # morph targets: the first interval's and what a negative value adds on top of it
+    below = two.morph_targets(below_zero=True)
+    assert sorted(below) == two.below_zero_faps == [31]
+    v = -700.0
+    np.testing.assert_allclose(two.deform_frame(values_with(f31=v)) - sphere,
+                               v * two.morph_targets()[31] + min(v, 0.0) * below[31], atol=ATOL)
+    table["motion_negative"] = negative[:-1].tolist()
+    with pytest.raises(RigError, match="motion_negative"):
+        Deformer(sphere, rig)
+
+
+def test_an_animation_glb_plays_a_second_interval_as_its_own_target(sphere: np.ndarray) -> None:
+    from autofdp.animate.gltf import build_morphs
+
+    rig = synthetic_rig(sphere)
+    table = rig["facedeftables"]["31"]
+    motion = np.asarray(table["motion"])
+    table["motion_negative"] = (motion * np.array([1.0, 1.0, 0.0]) + np.abs(motion[:, 1:2])
+                                * np.array([0.0, 0.0, -0.5])).tolist()
+    two = Deformer(sphere, rig)
+    values = np.stack([values_with(f31=v, f6=40.0) for v in (-600.0, 0.0, 450.0)])
+    morphs = build_morphs(two, values, np.arange(len(sphere)))
+    assert "fap31_raise_l_i_eyebrow_negative" in morphs.names
+    played = np.einsum("ft,tkc->fkc", morphs.weights, np.stack(morphs.targets))
+    np.testing.assert_allclose(played, two.deform(values) - sphere, atol=1e-4)

@@ -80,8 +80,10 @@ def test_fields_are_blended_so_equal_values_do_not_add_up(name):
     # Thrust and shift move the jaw's bone, which carries the lips: pushing a lip as well adds
     # to it, as it should (different actions, not two points of one feature).
     carried = (14, 15) if "3" in rig["rotations"] else ()
+    # The lids turn (their tables are only the blink's pull on the bottom lid, sideways).
     for fap, (_, unit, direction) in translation_faps().items():
-        if str(fap) in rig["facedeftables"] and fap not in carried:
+        if str(fap) in rig["facedeftables"] and fap not in carried \
+                and str(fap) not in rig["rotations"]:
             groups.setdefault((unit, direction), []).append(fap)
     for (unit, _), faps in groups.items():
         if len(faps) < 2:
@@ -390,6 +392,50 @@ def test_a_raised_middle_brow_leaves_no_vertex_still_beside_the_outer_brow(fap):
     # moved (0.06 against 0.58-0.76 of the largest motion).
     mesh, _, deformer = rigged("makehuman")
     assert len(_pinned(mesh, deformer, fap)) == 0
+
+
+@pytest.mark.parametrize("name", ["fixture", "ict"])
+def test_a_lowered_lower_lip_slides_back_and_out_a_raised_one_does_not(name):
+    # The lower lip's tables have a second interval (rig.assemble.lowered_lip_slides): lowered,
+    # the lip rolls down round the teeth (back by LOWER_LIP_BACK of its drop) and out along the
+    # depressor (LOWER_LIP_OUT, whole beyond LOWER_LIP_OUT_RAMP MW0 from the midline); raised,
+    # it moves as before. Both ways the FDP moves by exactly the value along Table C-1's y.
+    from autofdp.rig.assemble import LOWER_LIP_BACK, LOWER_LIP_OUT, LOWER_LIP_OUT_RAMP
+
+    mesh, rig, deformer = rigged(name)
+    frame = FaceFrame.from_dict(rig["frame"])
+    axes = np.asarray(frame.axes, float)
+    step = rig["fapu"]["MNS0"] * 200.0 / 1024.0
+    for fap, point in ((57, "8.7"), (58, "8.8")):
+        vertex = rig["fdp"][point]["vertex"]
+        lowered = axes @ _move(deformer, fap, -200.0)[vertex]
+        raised = axes @ _move(deformer, fap, 200.0)[vertex]
+        assert lowered[1] == pytest.approx(-step, rel=ALONG_TOLERANCE), (fap, lowered)
+        assert raised[1] == pytest.approx(step, rel=ALONG_TOLERANCE), (fap, raised)
+        # What lowering adds to the mirror image of raising: back, and out on the lip's side.
+        x = frame.to_face(mesh.vertices[vertex][None].astype(float))[0, 0]
+        out = np.clip(x / (LOWER_LIP_OUT_RAMP * rig["fapu"]["MW0"]), -1.0, 1.0)
+        extra = lowered + raised
+        assert extra[2] == pytest.approx(-LOWER_LIP_BACK * step, rel=0.05), (fap, extra)
+        assert extra[0] == pytest.approx(LOWER_LIP_OUT * out * step, rel=0.05), (fap, extra)
+        assert abs(out) > 0.3  # the mid points are well off the midline
+
+
+def test_a_blink_draws_the_bottom_lid_toward_the_nose_only_when_closing():
+    # FAP 19/20 also have a table (rig.assemble.blink_draws_lower_lid): closing, the bottom
+    # lid's margin goes BLINK_NASAL_DRIFT ES0 toward the nose at 1024; opening wider (a negative
+    # value) leaves it where it is. Without it, the ICT artists' blink left 54 % unexplained.
+    from autofdp.rig.assemble import BLINK_NASAL_DRIFT
+
+    mesh, rig, deformer = rigged("ict")
+    axes = np.asarray(FaceFrame.from_dict(rig["frame"]).axes, float)
+    es0 = rig["fapu"]["ES0"]
+    for fap, bottom, side in ((19, "3.3", 1.0), (20, "3.4", -1.0)):
+        vertex = rig["fdp"][bottom]["vertex"]
+        closing = axes @ _move(deformer, fap, 1024.0)[vertex]
+        opening = _move(deformer, fap, -400.0)[vertex]
+        assert -side * closing[0] == pytest.approx(BLINK_NASAL_DRIFT * es0, rel=0.1)
+        assert np.linalg.norm(opening) < 1e-4 * es0
 
 
 @pytest.mark.parametrize("fap", [14, 15, 16, 17])

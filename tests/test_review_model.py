@@ -369,7 +369,9 @@ def test_preview_follows_an_edit_and_its_undo(opened):
 
 def test_preview_of_a_rotation_keeps_distances_to_the_centre(opened):
     model, _ = opened
-    rotations = {k: r for k, r in model.rig.get("rotations", {}).items() if "axis" in r}
+    # A pure rotation: the top lids' FAPs also pull the bottom lid (a table).
+    rotations = {k: r for k, r in model.rig.get("rotations", {}).items()
+                 if "axis" in r and k not in model.rig.get("facedeftables", {})}
     if not rotations:
         pytest.skip("the fixture rig has no rotations")
     fap, entry = next(iter(rotations.items()))

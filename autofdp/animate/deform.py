@@ -242,8 +242,8 @@ def fapu_scale(fapu: Mapping[str, float], unit: str, where: str) -> float:
     return float(fapu[key]) / 1024.0
 
 
-def translation_matrix(rig: Mapping, n_vertices: int, neutral: np.ndarray | None = None
-                       ) -> scipy.sparse.csr_matrix:
+def translation_matrix(rig: Mapping, n_vertices: int, neutral: np.ndarray | None = None, *,
+                       below_zero: bool = False) -> scipy.sparse.csr_matrix:
     """The FaceDefTables as one sparse matrix.
 
     Parameters
@@ -254,6 +254,9 @@ def translation_matrix(rig: Mapping, n_vertices: int, neutral: np.ndarray | None
         Number of file-order vertices n.
     neutral : (n, 3) float, optional
         Neutral positions: copies of an FDP's vertex (a welded triangle soup) blend as it does.
+    below_zero : bool
+        The tables' second interval instead: ``motion_negative - motion`` of the tables that
+        have one (what a negative value moves on top of ``motion``), the others left out.
 
     Returns
     -------
@@ -278,16 +281,26 @@ def translation_matrix(rig: Mapping, n_vertices: int, neutral: np.ndarray | None
                 f"{where}: motion must be ({ids.size}, 3) for {ids.size} vertices, "
                 f"got {motion.shape}"
             )
+        negative = None
+        if "motion_negative" in table:
+            negative = np.asarray(table["motion_negative"], dtype=np.float64)
+            if negative.shape != motion.shape:
+                raise RigError(f"{where}: motion_negative must be ({ids.size}, 3) like motion, "
+                               f"got {negative.shape}")
         _check_ids(ids, n_vertices, where)
         scale = fapu_scale(fapu, str(table.get("unit", "")), where)
-        checked.append((key, fap, ids, motion, scale))
+        checked.append((key, fap, ids, motion, negative, scale))
     if rig.get("motion_model", 1) >= 2:  # the tables are the blended fields already
-        blend = {key: np.ones(len(ids)) for key, _, ids, _, _ in checked}
+        blend = {key: np.ones(len(ids)) for key, _, ids, *_ in checked}
     else:
         fdp_vertex = {k: int(v["vertex"]) for k, v in rig.get("fdp", {}).items()}
         blend = blend_weights({key: tables[key] for key, *_ in checked}, fdp_vertex,
                               n_vertices, neutral)
-    for key, fap, ids, motion, scale in checked:
+    for key, fap, ids, motion, negative, scale in checked:
+        if below_zero:
+            if negative is None:
+                continue
+            motion = negative - motion
         rows.append((3 * ids[:, None] + np.arange(3)).reshape(-1))
         cols.append(np.full(3 * ids.size, fap, dtype=np.int64))
         vals.append((motion * (scale * blend[key])[:, None]).reshape(-1))
@@ -738,11 +751,18 @@ class Deformer:
         self.block = int(block)
         self.neutral = np.ascontiguousarray(neutral, dtype=np.float32)
         self.matrix = translation_matrix(rig, self.n, self.neutral)
-        self.translational = [int(j) for j in np.flatnonzero(np.diff(self.matrix.tocsc().indptr))]
+        below = translation_matrix(rig, self.n, self.neutral, below_zero=True)
+        self.below_zero_faps = [int(j) for j in np.flatnonzero(np.diff(below.tocsc().indptr))]
+        self.below_zero = below[:, self.below_zero_faps].tocsr()
+        moved = np.diff(self.matrix.tocsc().indptr) + np.diff(below.tocsc().indptr)
+        self.translational = [int(j) for j in np.flatnonzero(moved)]
         self.joints = group_joints(read_rotations(rig, self.n))
         self._turned, self._linear, columns = linear_rotations(self.joints, self.neutral)
-        product = self.matrix if columns is None else \
-            scipy.sparse.hstack([self.matrix, columns]).tocsr()
+        # The product's columns: the FAP values, the blended rotations' terms, then the
+        # negative parts of the FAPs whose tables have a second interval.
+        parts = [self.matrix] + ([columns] if columns is not None else []) + \
+            ([self.below_zero] if self.below_zero_faps else [])
+        product = parts[0] if len(parts) == 1 else scipy.sparse.hstack(parts).tocsr()
         self._tiles = build_tiles(product, self.neutral.reshape(-1))
         logger.debug(
             "deformer: %d vertices, %d translational FAPs (%d non-zeros, %d tiles), joints %s",
@@ -809,19 +829,33 @@ class Deformer:
             raise ValueError(f"values must be ({N_COLUMNS},), got {values.shape}")
         return self.deform(values[None])[0]
 
-    def morph_targets(self) -> dict[int, np.ndarray]:
+    def morph_targets(self, *, below_zero: bool = False) -> dict[int, np.ndarray]:
         """Displacement of every vertex at value 1 of each translational FAP.
+
+        Parameters
+        ----------
+        below_zero : bool
+            The tables' second interval instead: what a value of -1 moves on top of minus the
+            first (:func:`translation_matrix`), for the FAPs that have one.
 
         Returns
         -------
         dict of int to (n, 3) float32
             FAP number -> displacement, mesh units per unit of FAP value (FAPU/1024 scaled).
+            Positions at values v: ``sum_f v_f T_f + sum_g min(v_g, 0) B_g`` (T the targets,
+            B the ``below_zero`` ones), before the rotations.
         """
-        csc = self.matrix.tocsc()
         out = {}
-        for fap in self.translational:
+        if below_zero:
+            csc = self.below_zero.tocsc()
+            faps = self.below_zero_faps
+        else:
+            csc = self.matrix.tocsc()
+            faps = [f for f in self.translational if csc.indptr[f + 1] > csc.indptr[f]]
+        for k, fap in enumerate(faps):
+            c = k if below_zero else fap
             column = np.zeros(3 * self.n, dtype=np.float32)
-            lo, hi = csc.indptr[fap], csc.indptr[fap + 1]
+            lo, hi = csc.indptr[c], csc.indptr[c + 1]
             column[csc.indices[lo:hi]] = csc.data[lo:hi]
             out[fap] = column.reshape(self.n, 3)
         return out
@@ -862,9 +896,11 @@ class Deformer:
         """One block: the tiled sparse product, then the joints, into ``out (b, n, 3)``."""
         b = values.shape[0]
         flat = out.reshape(b, 3 * self.n)
-        width = N_COLUMNS + LINEAR_COLUMNS * len(self._linear)
+        rotation_end = N_COLUMNS + LINEAR_COLUMNS * len(self._linear)
+        width = rotation_end + len(self.below_zero_faps)
         extended = np.empty((b, width + 1), dtype=np.float32)
         extended[:, :N_COLUMNS] = values
+        extended[:, rotation_end:width] = np.minimum(values[:, self.below_zero_faps], 0.0)
         for j, joint in enumerate(self._linear):  # sin, 1 - cos and the powers of the angle
             rot = joint.rotations[0]
             angle = values[:, rot.fap] * rot.radians_per_unit

@@ -100,6 +100,11 @@ def build_morphs(deformer: Deformer, values: np.ndarray, to_file: np.ndarray) ->
         names.append(fap_label(fap))
         targets.append((delta * WEIGHT_UNIT)[to_file])
         columns.append(values[:, fap] / WEIGHT_UNIT)
+    # A table's second interval: its own target, weighted by the value's negative part only.
+    for fap, delta in deformer.morph_targets(below_zero=True).items():
+        names.append(fap_label(fap) + "_negative")
+        targets.append((delta * WEIGHT_UNIT)[to_file])
+        columns.append(np.minimum(values[:, fap], 0.0) / WEIGHT_UNIT)
     for joint in deformer.joints:
         if set(joint.faps) <= set(HEAD_FAPS):
             continue

@@ -500,6 +500,9 @@ class _Checker:
                 self.fdp_id(entry["fdp"], f"{path}.fdp")
             arrays = {"vertices": self.vertex_ids(entry["vertices"], f"{path}.vertices"),
                       "motion": self.rows3(entry["motion"], f"{path}.motion")}
+            if "motion_negative" in entry:
+                arrays["motion_negative"] = self.rows3(entry["motion_negative"],
+                                                       f"{path}.motion_negative")
             self.same_length(path, arrays)
 
     def rotations(self, value: Any) -> None:

@@ -137,6 +137,15 @@ def part_follow_matrix(parts: np.ndarray, skin: np.ndarray, faces: np.ndarray,
     return follow
 
 
+def _followed(follow: sp.csr_matrix, vertices: np.ndarray, factors: np.ndarray, n: int
+              ) -> np.ndarray:
+    """``(a, 3)``: each part vertex's mean of the rows ``factors`` (k, 3) of ``vertices``."""
+    rows = np.repeat(vertices, 3)
+    columns = np.tile(np.arange(3), len(vertices))
+    full = sp.csr_matrix((np.asarray(factors, float).ravel(), (rows, columns)), shape=(n, 3))
+    return np.asarray((follow @ full).todense())
+
+
 def carry_attached_parts(tables: Mapping[int, facedeftable.FaceDefTable], rots: dict,
                          parts: np.ndarray, follow: sp.csr_matrix) -> None:
     """Give each attached part vertex the skin's rows it follows, averaged (in place).
@@ -159,12 +168,12 @@ def carry_attached_parts(tables: Mapping[int, facedeftable.FaceDefTable], rots: 
         return
     n = follow.shape[1]
     for table in tables.values():
-        rows = np.repeat(table.vertices, 3)
-        columns = np.tile(np.arange(3), len(table.vertices))
-        full = sp.csr_matrix((np.asarray(table.motion, float).ravel(), (rows, columns)),
-                             shape=(n, 3))
-        motion = np.asarray((follow @ full).todense())
+        motion = _followed(follow, table.vertices, table.motion, n)
         take = np.abs(motion).sum(axis=1) > 0
+        if table.motion_negative is not None:
+            negative = _followed(follow, table.vertices, table.motion_negative, n)
+            take |= np.abs(negative).sum(axis=1) > 0
+            table.motion_negative = np.concatenate([table.motion_negative, negative[take]])
         table.vertices = np.concatenate([table.vertices, parts[take]])
         table.motion = np.concatenate([table.motion, motion[take]])
     for key, entry in rots.items():
@@ -283,12 +292,15 @@ def region_entry(region: Region, scale: float) -> dict:
 
 def table_entry(table: facedeftable.FaceDefTable) -> dict:
     """The rig's ``"facedeftables"`` entry of one table (motion rounded to 1e-6)."""
-    return {
+    entry = {
         "unit": table.unit,
         "fdp": table.fdp,
         "vertices": table.vertices.tolist(),
         "motion": (np.round(table.motion, 6) + 0.0).tolist(),
     }
+    if table.motion_negative is not None:
+        entry["motion_negative"] = (np.round(table.motion_negative, 6) + 0.0).tolist()
+    return entry
 
 
 def animation_data(vertices: np.ndarray, faces: np.ndarray, rig: Mapping, *,
@@ -436,9 +448,83 @@ def make_tables(builder: RegionBuilder, rig: Mapping, regions: Mapping, rots: Ma
     for barrier in builder.barriers:
         if barrier.name == "lips":
             sticky_lips(tables, barrier, builder.solver.rep)
+    lowered_lip_slides(tables, builder.face_coords, builder.frame, builder.fapu)
     eyeball_tables(tables, rots, rig, builder.vertices)
+    blink_draws_lower_lid(tables, rots, builder.frame, builder.fapu,
+                          builder.labels == builder.skin)
     carry(tables, None)
     return tables
+
+
+#: The lower lip's FAPs (raise_b_*: up is positive), whose negative values lower the lip.
+LOWER_LIP_FAPS = (5, 10, 11, 52, 57, 58)
+#: A lowered lower lip slides back, round the lower teeth's curved front, by this share of its
+#: drop, and outward, along the depressor's fibres (down and out to the jaw), by this one; a
+#: raised lip is pushed up by the mentalis and does neither (the tables' second interval).
+LOWER_LIP_BACK, LOWER_LIP_OUT = 0.5, 0.2
+#: Beyond this distance from the midline (MW0) the outward slide is whole; nearer, a ramp.
+LOWER_LIP_OUT_RAMP = 0.25
+
+
+def lowered_lip_slides(tables: Mapping[int, facedeftable.FaceDefTable], face: np.ndarray,
+                       frame, fapu: Mapping[str, float]) -> None:
+    """The lower lip's tables get a second interval: lowered, the lip also slides back and out.
+
+    Parameters
+    ----------
+    tables : mapping of int to FaceDefTable
+        Changed in place (:data:`LOWER_LIP_FAPS`).
+    face : (n, 3) float
+        Vertex positions in the face frame (x: to the face's left).
+    frame : FaceFrame
+        Its ``axes`` (rows x, y, z, mesh coordinates).
+    fapu : mapping
+        The face's FAPU (``MW0``).
+    """
+    x_axis, y_axis, z_axis = (np.asarray(a, float) for a in frame.axes)
+    ramp = LOWER_LIP_OUT_RAMP * fapu["MW0"]
+    for fap in LOWER_LIP_FAPS:
+        table = tables.get(fap)
+        if table is None:
+            continue
+        drop = np.abs(table.motion @ y_axis)[:, None]
+        out = np.clip(face[table.vertices, 0] / ramp, -1.0, 1.0)[:, None] * x_axis
+        # motion_negative times a negative value: the drop (the table's own direction) plus
+        # these two, back (-z) and out, each in proportion to the drop.
+        table.motion_negative = table.motion + drop * (LOWER_LIP_BACK * z_axis
+                                                       - LOWER_LIP_OUT * out)
+
+
+#: How far a blink draws the bottom lid toward the nose, in ES0 at full closure (FAP 19/20 =
+#: 1024): the pretarsal orbicularis closing the top lid pulls the bottom one nasally by about a
+#: millimetre or two. Opening the eye wider does not push it out (the second interval: 0).
+BLINK_NASAL_DRIFT = 0.02
+
+
+def blink_draws_lower_lid(tables: dict, rots: Mapping, frame, fapu: Mapping[str, float],
+                          skin: np.ndarray) -> None:
+    """Tables for FAP 19 and 20 on top of their lid rotations: the bottom lid drawn nasally.
+
+    The bottom lid's field is its own lid rotation's (FAP 21/22: the margin, fading toward the
+    cheek and past the corners) on the skin (``skin``, (n,) bool: the lashes and films on it
+    are carried afterwards, as in every table); the top lid's FAP adds the drift for positive
+    values only.
+    """
+    x_axis = np.asarray(frame.axes[0], float)
+    scale = BLINK_NASAL_DRIFT * fapu["ES0"] / fapu["IRISD0"]  # IRISD per unit of motion
+    for fap, lower, side in ((19, "21", 1.0), (20, "22", -1.0)):
+        entry = rots.get(lower)
+        if entry is None or str(fap) not in rots:
+            continue
+        ids = np.asarray(entry["vertices"], np.int64)
+        # as the rig stores them (rotations_entry), so that rebuild_fdp makes the same table
+        weights = np.round(np.asarray(entry["weights"], float), 6)
+        on_skin = skin[ids] & (weights > 0)
+        ids, weights = ids[on_skin], weights[on_skin]
+        motion = -side * scale * weights[:, None] * x_axis  # toward the midline
+        tables[fap] = facedeftable.FaceDefTable(
+            fap=fap, unit="IRISD", fdp=str(rots[str(fap)].get("fdp", "")), vertices=ids.copy(),
+            motion=motion, motion_negative=np.zeros_like(motion))
 
 
 def rebuild_fdp(builder: RegionBuilder, rig: Mapping, fdp_id: str,
@@ -490,14 +576,8 @@ def rebuild_fdp(builder: RegionBuilder, rig: Mapping, fdp_id: str,
     stored = {fdp: stored_region(fdp, entry) for fdp, entry in regions.items() if fdp != fdp_id}
     stored[fdp_id] = stored_region(fdp_id, regions[fdp_id])
     carry = carry_parts(builder, rots)
-    new_tables = make_tables(builder, rig, stored, rots, carry)
-    for fap in list(tables):
-        if int(fap) not in new_tables:
-            tables.pop(fap)
-    for fap, table in new_tables.items():
-        entry = table_entry(table)
-        if json.dumps(entry) != json.dumps(tables.get(str(fap))):
-            tables[str(fap)] = entry
+    # The rotations the FDP drives first: some tables are made from them (the jaw's thrust and
+    # shift, the blink's pull on the bottom lid).
     driven = [str(f) for f in rotations.rotation_faps_of(fdp_id)]
     if driven:
         full = rotations.build_rotations(builder.vertices, builder.solver.faces, rig,
@@ -509,6 +589,14 @@ def rebuild_fdp(builder: RegionBuilder, rig: Mapping, fdp_id: str,
                 rots[key] = fresh[key]
             else:
                 rots.pop(key, None)
+    new_tables = make_tables(builder, rig, stored, rots, carry)
+    for fap in list(tables):
+        if int(fap) not in new_tables:
+            tables.pop(fap)
+    for fap, table in new_tables.items():
+        entry = table_entry(table)
+        if json.dumps(entry) != json.dumps(tables.get(str(fap))):
+            tables[str(fap)] = entry
     return {"regions": regions, "facedeftables": tables, "rotations": rots}
 
 

@@ -43,6 +43,10 @@ class FaceDefTable:
     motion : (k, 3) float64
         Motion factor per vertex, mesh coordinates: unit direction times weight (the FDP's row is
         the unit direction itself).
+    motion_negative : (k, 3) float64 or None
+        The motion factors for negative values, where they differ (MPEG-4's FaceDefTable with
+        one interval border, at 0): a value v < 0 moves by ``v * FAPU / 1024`` times these. A
+        lowered lower lip slides down round the teeth, a raised one does not; None: ``motion``.
     """
 
     fap: int
@@ -50,6 +54,7 @@ class FaceDefTable:
     fdp: str
     vertices: np.ndarray
     motion: np.ndarray
+    motion_negative: np.ndarray | None = None
 
 
 @cache
