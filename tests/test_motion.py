@@ -372,6 +372,15 @@ def test_no_vertex_is_held_still_beside_a_mouth_corner(name, fap):
     assert len(_pinned(mesh, deformer, fap)) == 0, _pinned(mesh, deformer, fap)
 
 
+@pytest.mark.parametrize("fap", [19, 20, 21, 22])
+def test_a_closed_lid_turned_alone_holds_no_vertex_still(fap):
+    # The bundled face's eyes are shut (its lids joined): the lids' side factors are averaged
+    # over two edges as the lips' are (regions.SIDE_SMOOTHING); with the lips' alone, a lid
+    # FAP at 512 held 3-6 of its vertices still beside moving ones.
+    mesh, _, deformer = rigged("fixture")
+    assert len(_pinned(mesh, deformer, fap)) == 0
+
+
 @pytest.mark.parametrize("fap", [14, 15])
 def test_the_jaw_fades_over_more_than_one_edge_of_a_coarse_throat(fap):
     # MakeHuman's throat edges are half an ES0 long under the chin; the jaw's fade to the neck

@@ -73,8 +73,10 @@ logger = logging.getLogger(__name__)
 MIDLINE_BAND = 0.1
 #: Width of the fade between the sides of a barrier, in the barrier's unit (see BARRIERS).
 BARRIER_BAND = 0.12
-#: Times the side factors are averaged over their neighbours (:meth:`RegionBuilder._smoothed_side`).
-SIDE_SMOOTHING = 2
+#: Times the side factors are averaged over their neighbours (:meth:`RegionBuilder._smoothed_side`),
+#: by the barrier's unit: the lips (a vertex held still beside each of ICT's mouth corners) and
+#: the lids (17 still vertices on the bundled face's closed lids when a lid FAP moves alone).
+SIDE_SMOOTHING = {"MW0": 2, "ES0": 2}
 #: Side factors below this are 0 after the averaging.
 SIDE_TRACE = 0.05
 
@@ -480,21 +482,22 @@ class RegionBuilder:
             # Not on the sides' own lines: the cut's two edges and the FDPs keep the race's
             # factors, so the lips (lids) stay exactly apart across the cut.
             plain = (d_up == 0.0) | (d_low == 0.0)
-            up_factor = np.where(plain, up_factor, self._smoothed_side(up_factor))
-            low_factor = np.where(plain, low_factor, self._smoothed_side(low_factor))
+            if SIDE_SMOOTHING[unit]:
+                up_factor = np.where(plain, up_factor, self._smoothed_side(up_factor, unit))
+                low_factor = np.where(plain, low_factor, self._smoothed_side(low_factor, unit))
         waypoints = next(b for b in BARRIERS if b[0] == name)[1:3]
         self._guard(up_factor, low_factor, path, lower_path, unit, waypoints)
         return Barrier(name, path, cuts, tuple(up_fdps), tuple(low_fdps), up_factor, low_factor,
                        d_up, d_low, np.asarray(lower_path, np.int64))
 
-    def _smoothed_side(self, factor: np.ndarray) -> np.ndarray:
+    def _smoothed_side(self, factor: np.ndarray, unit: str) -> np.ndarray:
         """``factor`` (n,) averaged :data:`SIDE_SMOOTHING` times (:meth:`neighbour_average`).
 
         Near a corner both sides are far and nearly as far, and their difference can turn
         from one side's to the other's within one edge of a coarse or sharply curved lip: a
         vertex held at 0 between moving neighbours.
         """
-        out = self.neighbour_average(factor, SIDE_SMOOTHING)
+        out = self.neighbour_average(factor, SIDE_SMOOTHING[unit])
         # The average's last few per cent would leak a trace of one lip's motion onto the
         # other near a corner; the sides stay exactly apart.
         return np.where(out < SIDE_TRACE, 0.0, out)
