@@ -21,7 +21,7 @@ from pathlib import Path
 
 from autofdp import __version__
 from autofdp.errors import AutofdpError
-from autofdp.io.output import check_writable
+from autofdp.io.output import check_writable, clear_stop, request_stop, stop_requested
 
 logger = logging.getLogger("autofdp")
 
@@ -35,7 +35,15 @@ class Terminated(BaseException):
 
 
 def _terminate(signum: int, _frame) -> None:
-    raise Terminated(signum)
+    stop = Terminated(signum)
+    request_stop(stop)  # in case Python swallows the exception below (see io.output)
+    raise stop
+
+
+def _interrupt(_signum: int, _frame) -> None:
+    stop = KeyboardInterrupt()
+    request_stop(stop)
+    raise stop
 
 
 class Reporter:
@@ -344,10 +352,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(_join_axis_values(list(sys.argv[1:] if argv is None else argv)))
     logging.basicConfig(level=logging.WARNING, format="%(name)s: %(message)s")
     # A signal the parent chose to ignore stays ignored (nohup's SIGHUP).
-    previous = {sig: signal.signal(sig, _terminate) for sig in (signal.SIGTERM, signal.SIGHUP)
+    handlers = {signal.SIGTERM: _terminate, signal.SIGHUP: _terminate, signal.SIGINT: _interrupt}
+    previous = {sig: signal.signal(sig, handler) for sig, handler in handlers.items()
                 if signal.getsignal(sig) is not signal.SIG_IGN}
+    clear_stop()
     try:
-        return int(args.func(args) or 0)
+        code = int(args.func(args) or 0)
+        swallowed = stop_requested()
+        if swallowed is not None:  # a stop that Python swallowed after the outputs were written
+            raise swallowed
+        return code
     except AutofdpError as exc:
         print(f"autofdp: {type(exc).__name__}: {exc}", file=sys.stderr)
         return 2
@@ -381,6 +395,7 @@ def main(argv: Sequence[str] | None = None) -> int:
               "(run again with --debug for the traceback)", file=sys.stderr)
         return 3
     finally:
+        clear_stop()
         for sig, handler in previous.items():
             signal.signal(sig, handler)
 

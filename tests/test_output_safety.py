@@ -247,3 +247,45 @@ def test_a_signal_the_parent_ignores_stays_ignored(work):
     rest = proc.stderr.read()
     assert proc.wait(timeout=120) == 0, rest
     assert (work / "v.mp4").is_file() and (work / "v.png").is_file()
+
+
+def test_a_stop_python_swallowed_still_keeps_the_outputs_out(tmp_path):
+    # Python reports and drops an exception raised while it runs a __del__ or a C callback
+    # ("Exception ignored in ..."): a SIGTERM handled there once let animate finish and exit 0.
+    # The handlers also record the stop, and nothing is moved into place once one is recorded.
+    from autofdp.io.output import StagedOutputs, clear_stop, request_stop, write_atomic
+
+    stop = KeyboardInterrupt()
+    request_stop(stop)
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            write_atomic(tmp_path / "a.txt", "x")
+        with pytest.raises(KeyboardInterrupt), StagedOutputs() as staged:
+            staged.path(tmp_path / "b.txt").write_text("y")
+    finally:
+        clear_stop()
+    assert sorted(p.name for p in tmp_path.iterdir()) == []
+    write_atomic(tmp_path / "a.txt", "x")  # cleared: writes again
+    assert (tmp_path / "a.txt").read_text() == "x"
+
+
+def test_a_stop_swallowed_during_a_command_exits_as_the_signal(monkeypatch, capsys):
+    import argparse
+
+    import autofdp.cli as cli
+
+    def swallowing(_args):
+        try:
+            cli._terminate(signal.SIGTERM, None)
+        except BaseException:  # what "Exception ignored in ..." amounts to
+            pass
+        return 0
+
+    def parser():
+        p = argparse.ArgumentParser()
+        p.set_defaults(func=swallowing, debug=False)
+        return p
+
+    monkeypatch.setattr(cli, "build_parser", parser)
+    assert cli.main([]) == 128 + signal.SIGTERM
+    assert "no partial output left" in capsys.readouterr().err

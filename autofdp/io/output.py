@@ -16,6 +16,31 @@ from pathlib import Path
 
 from autofdp.errors import OutputError
 
+#: A stop (Ctrl-C, SIGTERM) that the CLI received: the exception its handler raised. Python can
+#: swallow an exception raised while it runs a ``__del__`` or a C library's callback ("Exception
+#: ignored in ..."), so no output is moved into place once a stop was asked for.
+_stop: list[BaseException] = []
+
+
+def request_stop(reason: BaseException) -> None:
+    """Remember that the run must stop (the CLI's signal handlers call this before raising)."""
+    _stop[:] = [reason]
+
+
+def clear_stop() -> None:
+    """Forget a requested stop (at the start and end of a CLI run)."""
+    _stop.clear()
+
+
+def stop_requested() -> BaseException | None:
+    """The stop asked for, or None."""
+    return _stop[0] if _stop else None
+
+
+def _raise_if_stopped() -> None:
+    if _stop:
+        raise _stop[0]
+
 
 def check_writable(path: str | os.PathLike[str]) -> Path:
     """Raise OutputError unless ``path`` names a file in an existing folder; return it."""
@@ -71,6 +96,7 @@ def write_atomic(path: str | os.PathLike[str], data: bytes | str) -> Path:
     tmp = temporary_sibling(path)
     try:
         tmp.write_bytes(raw)
+        _raise_if_stopped()
         os.replace(tmp, path)
     except OSError as exc:
         tmp.unlink(missing_ok=True)
@@ -106,6 +132,7 @@ def staged_dir(path: str | os.PathLike[str]) -> Iterator[Path]:
         raise OutputError(f"{path}: cannot write in {parent} ({exc.strerror})") from None
     try:
         yield stage
+        _raise_if_stopped()
         if not path.exists():
             os.replace(stage, path)
             return
@@ -237,6 +264,7 @@ class StagedOutputs:
         """Move every staged output that was written onto its final path; return those paths."""
         import fcntl
 
+        _raise_if_stopped()
         done = []
         handles = []
         try:
