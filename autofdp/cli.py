@@ -9,7 +9,6 @@ error`` line with exit status 3 (``--debug`` adds the traceback). Progress goes 
 from __future__ import annotations
 
 import argparse
-import ctypes
 import json
 import logging
 import signal
@@ -44,6 +43,15 @@ def _interrupt(_signum: int, _frame) -> None:
     stop = KeyboardInterrupt()
     request_stop(stop)
     raise stop
+
+
+def _stopped(stop: BaseException) -> int:
+    """Say that a signal stopped the run (one line); its exit status."""
+    if isinstance(stop, Terminated):
+        print(f"autofdp: stopped by {stop} (no partial output left)", file=sys.stderr)
+        return 128 + stop.signum
+    print("autofdp: interrupted (no partial output left)", file=sys.stderr)
+    return 130
 
 
 class Reporter:
@@ -365,29 +373,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     except AutofdpError as exc:
         print(f"autofdp: {type(exc).__name__}: {exc}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
-        print("autofdp: interrupted (no partial output left)", file=sys.stderr)
-        return 130
-    except Terminated as exc:
-        print(f"autofdp: stopped by {exc} (no partial output left)", file=sys.stderr)
-        return 128 + exc.signum
-    except ctypes.ArgumentError as exc:
-        # A signal that arrives while ctypes converts a call's arguments (OpenGL's, in a render)
-        # reaches us wrapped: "argument 2: KeyboardInterrupt: ". It is still the signal.
-        text = str(exc)
-        if "KeyboardInterrupt" in text:
-            print("autofdp: interrupted (no partial output left)", file=sys.stderr)
-            return 130
-        if "Terminated" in text:  # Terminated's message is the signal's name
-            signum = signal.SIGHUP if "SIGHUP" in text else signal.SIGTERM
-            print(f"autofdp: stopped by {signum.name} (no partial output left)", file=sys.stderr)
-            return 128 + signum
-        if args.debug:
-            traceback.print_exc()
-        print(f"autofdp: internal error: ArgumentError: {text.splitlines()[0] if text else ''} "
-              "(run again with --debug for the traceback)", file=sys.stderr)
-        return 3
+    except (KeyboardInterrupt, Terminated) as exc:
+        return _stopped(exc)
     except Exception as exc:  # a bug: one line, not a traceback, unless asked for
+        stop = stop_requested()
+        if stop is not None:
+            # The signal, wrapped on its way: ctypes re-raises an exception from converting a
+            # call's arguments (OpenGL's, mid-render) as "ArgumentError: argument 2: ...".
+            return _stopped(stop)
         if args.debug:
             traceback.print_exc()
         message = str(exc).strip().splitlines()[0] if str(exc).strip() else "(no message)"

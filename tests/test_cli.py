@@ -178,20 +178,24 @@ def test_an_unforeseen_exception_is_one_line_and_exit_3(tmp_path, monkeypatch, c
     assert err.strip().splitlines()[-1].startswith("autofdp: internal error: ZeroDivisionError")
 
 
-@pytest.mark.parametrize("wrapped, code", [("KeyboardInterrupt: ", 130),
-                                           ("Terminated: SIGTERM", 143),
-                                           ("Terminated: SIGHUP", 129)])
-def test_a_signal_wrapped_by_ctypes_is_still_the_signal(monkeypatch, capsys, wrapped, code):
+@pytest.mark.parametrize("signum, code", [("SIGINT", 130), ("SIGTERM", 143), ("SIGHUP", 129)])
+def test_a_signal_wrapped_by_ctypes_is_still_the_signal(monkeypatch, capsys, signum, code):
     # A signal arriving while ctypes converts a call's arguments (OpenGL's, mid-render) is
     # re-raised as ctypes.ArgumentError("argument 2: KeyboardInterrupt: "); the animate signal
     # test once caught it there and got "internal error", exit 3, instead of the signal's exit.
     import argparse
     import ctypes
+    import signal
 
     import autofdp.cli as cli
 
     def raising(_args):
-        raise ctypes.ArgumentError(f"argument 2: {wrapped}")
+        number = getattr(signal, signum)
+        handler = cli._interrupt if number == signal.SIGINT else cli._terminate
+        try:
+            handler(number, None)
+        except BaseException as exc:  # what ctypes does with it
+            raise ctypes.ArgumentError(f"argument 2: {type(exc).__name__}: {exc}") from None
 
     def parser():
         p = argparse.ArgumentParser()

@@ -242,9 +242,9 @@ def fapu_scale(fapu: Mapping[str, float], unit: str, where: str) -> float:
     return float(fapu[key]) / 1024.0
 
 
-def translation_matrix(rig: Mapping, n_vertices: int, neutral: np.ndarray | None = None, *,
-                       below_zero: bool = False) -> scipy.sparse.csr_matrix:
-    """The FaceDefTables as one sparse matrix.
+def translation_matrices(rig: Mapping, n_vertices: int, neutral: np.ndarray | None = None
+                         ) -> tuple[scipy.sparse.csr_matrix, scipy.sparse.csr_matrix]:
+    """The FaceDefTables as sparse matrices: their first interval, and what the second adds.
 
     Parameters
     ----------
@@ -254,19 +254,17 @@ def translation_matrix(rig: Mapping, n_vertices: int, neutral: np.ndarray | None
         Number of file-order vertices n.
     neutral : (n, 3) float, optional
         Neutral positions: copies of an FDP's vertex (a welded triangle soup) blend as it does.
-    below_zero : bool
-        The tables' second interval instead: ``motion_negative - motion`` of the tables that
-        have one (what a negative value moves on top of ``motion``), the others left out.
 
     Returns
     -------
-    csr_matrix, (3n, 69) float32
-        Row ``3 i + c`` (vertex i, coordinate c), column = FAP number; entry =
+    matrix, below_zero : csr_matrix, (3n, 69) float32
+        Row ``3 i + c`` (vertex i, coordinate c), column = FAP number; ``matrix``'s entry is
         ``motion_ic * FAPU / 1024`` (mesh units per unit of FAP value), times the blend factor
-        of :func:`autofdp.rig.facedeftable.blend_weights`. Duplicates summed.
+        of :func:`autofdp.rig.facedeftable.blend_weights`; ``below_zero``'s the same of
+        ``motion_negative - motion`` for the tables that have a second interval (what a
+        negative value moves on top of ``motion``). Duplicates summed.
     """
     fapu = rig.get("fapu", {})
-    rows, cols, vals = [], [], []
     tables = rig.get("facedeftables", {})
     checked = []
     for key, table in tables.items():
@@ -296,16 +294,20 @@ def translation_matrix(rig: Mapping, n_vertices: int, neutral: np.ndarray | None
         fdp_vertex = {k: int(v["vertex"]) for k, v in rig.get("fdp", {}).items()}
         blend = blend_weights({key: tables[key] for key, *_ in checked}, fdp_vertex,
                               n_vertices, neutral)
-    for key, fap, ids, motion, negative, scale in checked:
-        if below_zero:
-            if negative is None:
-                continue
-            motion = negative - motion
-        rows.append((3 * ids[:, None] + np.arange(3)).reshape(-1))
-        cols.append(np.full(3 * ids.size, fap, dtype=np.int64))
-        vals.append((motion * (scale * blend[key])[:, None]).reshape(-1))
-    if not rows:
+    first = [(fap, ids, motion, scale * blend[key])
+             for key, fap, ids, motion, _, scale in checked]
+    second = [(fap, ids, negative - motion, scale * blend[key])
+              for key, fap, ids, motion, negative, scale in checked if negative is not None]
+    return _factor_matrix(first, n_vertices), _factor_matrix(second, n_vertices)
+
+
+def _factor_matrix(entries: list, n_vertices: int) -> scipy.sparse.csr_matrix:
+    """``(3n, 69) float32`` from ``(fap, ids (k,), factors (k, 3), scale (k,))`` entries."""
+    if not entries:
         return scipy.sparse.csr_matrix((3 * n_vertices, N_COLUMNS), dtype=np.float32)
+    rows = [(3 * ids[:, None] + np.arange(3)).reshape(-1) for _, ids, _, _ in entries]
+    cols = [np.full(3 * ids.size, fap, dtype=np.int64) for fap, ids, _, _ in entries]
+    vals = [(factors * scale[:, None]).reshape(-1) for _, _, factors, scale in entries]
     matrix = scipy.sparse.csr_matrix(
         (np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
         shape=(3 * n_vertices, N_COLUMNS),
@@ -750,8 +752,7 @@ class Deformer:
         self.n = int(neutral.shape[0])
         self.block = int(block)
         self.neutral = np.ascontiguousarray(neutral, dtype=np.float32)
-        self.matrix = translation_matrix(rig, self.n, self.neutral)
-        below = translation_matrix(rig, self.n, self.neutral, below_zero=True)
+        self.matrix, below = translation_matrices(rig, self.n, self.neutral)
         self.below_zero_faps = [int(j) for j in np.flatnonzero(np.diff(below.tocsc().indptr))]
         self.below_zero = below[:, self.below_zero_faps].tocsr()
         moved = np.diff(self.matrix.tocsc().indptr) + np.diff(below.tocsc().indptr)
@@ -836,7 +837,7 @@ class Deformer:
         ----------
         below_zero : bool
             The tables' second interval instead: what a value of -1 moves on top of minus the
-            first (:func:`translation_matrix`), for the FAPs that have one.
+            first (:func:`translation_matrices`), for the FAPs that have one.
 
         Returns
         -------

@@ -66,7 +66,8 @@ def read_obj(data: bytes, path: Path, groups: Sequence[str] | None) -> RawGeomet
     corner_uv = ti[corners] if uv_table is not None else None
     face_group = np.asarray(scan.f_group, dtype=np.int64)[polygon]
     face_material = np.asarray(scan.f_material, dtype=np.int64)[polygon]
-    maps = _used_maps(path, scan, face_material)
+    named = mtl_diffuse_maps(path, scan.mtllibs) if scan.mtllibs else {}
+    maps = _used_maps(scan, face_material, named)
     files = sorted(set(maps.values()))
     if len(files) > 1 and uv_table is not None and corner_uv is not None:
         # Several textured materials (a head, a body, the eyes in their own images): one atlas.
@@ -80,9 +81,9 @@ def read_obj(data: bytes, path: Path, groups: Sequence[str] | None) -> RawGeomet
             image = atlas
             logger.info("%s: %d texture images drawn from one atlas", path, len(files))
         else:
-            image = _obj_material_image(path, scan, face_material)
+            image = _obj_material_image(path, scan, face_material, named)
     else:
-        image = _obj_material_image(path, scan, face_material)
+        image = _obj_material_image(path, scan, face_material, named)
     colors = None
     if scan.v_color_lines == len(vertices):
         colors = _obj_vertex_colors(scan.v_colors)
@@ -297,18 +298,19 @@ def _obj_vertex_colors(tokens: list[str]) -> np.ndarray | None:
     return rgba
 
 
-def _used_maps(path: Path, scan: _ObjText, face_material: np.ndarray) -> dict[int, Path]:
-    """Material index -> its diffuse map, for the materials some kept face uses."""
-    maps = mtl_diffuse_maps(path, scan.mtllibs) if scan.mtllibs else {}
+def _used_maps(scan: _ObjText, face_material: np.ndarray, maps: dict[str, Path]
+               ) -> dict[int, Path]:
+    """Material index -> its diffuse map (``maps``: :func:`mtl_diffuse_maps`), for the
+    materials some kept face uses."""
     used = np.bincount(face_material, minlength=len(scan.materials))
     return {i: maps[name] for i, name in enumerate(scan.materials) if name in maps and used[i]}
 
 
 def _obj_material_image(
-    path: Path, scan: _ObjText, face_material: np.ndarray
+    path: Path, scan: _ObjText, face_material: np.ndarray, maps: dict[str, Path]
 ) -> Image.Image | None:
-    """Diffuse map (``map_Kd``) of the material used by most faces that has one."""
-    maps = mtl_diffuse_maps(path, scan.mtllibs, warn=False)  # _used_maps has said what is missing
+    """Diffuse map (``map_Kd``) of the material used by most faces that has one (``maps``:
+    :func:`mtl_diffuse_maps`)."""
     if not maps:
         return None
     used = np.bincount(face_material, minlength=len(scan.materials))
@@ -328,8 +330,8 @@ def _obj_material_image(
 def mtl_diffuse_maps(path: Path, mtllibs: list[str], *, warn: bool = True) -> dict[str, Path]:
     """Material name -> existing ``map_Kd`` image file, from the OBJ's MTL libraries.
 
-    ``warn``: log a library or a texture that is not there (once per load: the loader looks
-    the maps up more than once).
+    ``warn``: log a library or a texture that is not there (the list of a load's input files,
+    which an output may not overwrite, looks them up quietly).
     """
     maps: dict[str, Path] = {}
     for lib in mtllibs:

@@ -296,6 +296,8 @@ class RegionBuilder:
         self.face_coords = self.frame.to_face(self.vertices)
         self.barriers: list[Barrier] = []
         self._margin_fades: dict[tuple[str, bytes], np.ndarray] = {}
+        # neighbour_average's step, with the cut graph it was made from
+        self._mean_step: tuple[sp.csr_matrix, sp.csr_matrix] | None = None
         #: Barriers that could not be made, by name: why (``animation_data`` copies them into
         #: the rig's ``animation_notes``).
         self.notes: dict[str, str] = {}
@@ -517,8 +519,11 @@ class RegionBuilder:
         """
         graph = self.cut_solver.graph
         n = graph.shape[0]
-        joined = ((graph + sp.identity(n)) > 0).astype(np.float64)
-        mean = sp.diags(1.0 / np.asarray(joined.sum(axis=1)).ravel()) @ joined
+        if self._mean_step is None or self._mean_step[0] is not graph:
+            joined = ((graph + sp.identity(n)) > 0).astype(np.float64)
+            self._mean_step = (graph, (sp.diags(1.0 / np.asarray(joined.sum(axis=1)).ravel())
+                                       @ joined).tocsr())
+        mean = self._mean_step[1]
         rep = self.solver.rep
         welded = np.full(n, -np.inf)
         np.maximum.at(welded, rep, np.asarray(field, np.float64))

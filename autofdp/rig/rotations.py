@@ -62,6 +62,9 @@ HINGE_ESTIMATE = (0.0, -0.45, -1.0)
 HINGE_TOWARD_CONDYLES = 0.5
 #: Half-width (ES0) of the jaw's fade across the plane from its hinge to the mouth corners.
 JAW_BLEND = 0.5
+#: Times the jaw's weights are averaged over each vertex's neighbours within its fade (never
+#: across the lips).
+JAW_SMOOTHING = 2
 
 #: A part is another shell of an eyeball when its sphere's centre is within this fraction of the
 #: ball's radius of the ball's, its radius within this ratio of the ball's, and it has a vertex
@@ -517,10 +520,6 @@ def jaw_rotation(builder: RegionBuilder, rig: Mapping, labels: np.ndarray,
     rate = _jaw_rate(chin_face - np.array([0.0, height, depth]), mns0)
     entry = _entry("2.1", "jaw", hinge, frame.axes[0], rate, ids, w)
     return entry, note
-
-
-#: Times the jaw's weights are averaged over each vertex's neighbours (never across the lips).
-JAW_SMOOTHING = 2
 
 
 #: The eyelids: side -> (upper FAP, upper FDP, lower FAP, lower FDP, the two corners, barrier,
