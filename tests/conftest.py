@@ -25,6 +25,7 @@ FIXTURE_FACE = REPO / "autofdp" / "data" / "demo" / "astronaut_face.obj"
 CORPUS = {
     "ict": MESHES / "ict_facekit" / "generic_neutral_mesh.obj",
     "canonical": MESHES / "mediapipe_canonical" / "canonical_face_model.obj",
+    "iris": MESHES / "mediapipe_canonical" / "face_model_with_iris.obj",
     "lps": MESHES / "lee_perry_smith" / "LeePerrySmith.glb",
     "makehuman": MESHES / "makehuman_base" / "base.obj",
 }

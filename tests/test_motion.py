@@ -393,6 +393,38 @@ def test_the_jaw_fades_over_more_than_one_edge_of_a_coarse_throat(fap):
     assert len(_pinned(mesh, deformer, fap, largest)) == 0
 
 
+def test_the_jaw_moves_no_vertex_that_no_kept_face_uses():
+    # MakeHuman's hidden helpers (helper-hair: strips from the crown to the neck, faces the
+    # loader drops) took the jaw's weights by position alone: a strip's front edge the jaw's,
+    # its back edge the neck's, an end held still beside moving ones at thrust and shift.
+    mesh, rig, _ = rigged("makehuman")
+    used = np.zeros(len(mesh.vertices), bool)
+    used[mesh.faces.ravel()] = True
+    assert (~used).sum() > 0  # the hidden helpers are there
+    moved = [np.asarray(rig["rotations"]["3"]["vertices"])] + [
+        np.asarray(rig["facedeftables"][str(fap)]["vertices"]) for fap in (14, 15)]
+    for ids in moved:
+        assert used[ids].all(), np.flatnonzero(~used[ids])[:5]
+
+
+def test_an_iris_without_an_eyeball_turns_and_thrusts_as_one_and_rides_no_lid():
+    # MediaPipe's face with iris models each iris alone (a centre and four rim points, no
+    # ball): the gaze turned nothing, thrust moved the centre and left the rim (a spike), and
+    # the iris rode on the top lid as an attached part, shutting with it.
+    mesh, rig, deformer = rigged("iris")
+    parts = connected_parts(mesh.faces, len(mesh.vertices))
+    for pupil, gaze, thrust, lid in (("3.5", 23, 27, 19), ("3.6", 24, 28, 20)):
+        iris = np.flatnonzero(parts == parts[rig["fdp"][pupil]["vertex"]])
+        assert 2 <= len(iris) < 50
+        turned = np.linalg.norm(_move(deformer, gaze, 100000)[iris], axis=1)
+        assert turned.min() > 0.5 * turned.max() > 0
+        pushed = _move(deformer, thrust, 512)[iris]
+        assert np.allclose(pushed, pushed[0], atol=1e-6 * rig["fapu"]["ES0"])
+        assert np.linalg.norm(pushed[0]) > 0
+        assert len(_pinned(mesh, deformer, thrust)) == 0
+        assert np.abs(_move(deformer, lid, 1024)[iris]).max() == 0.0
+
+
 @pytest.mark.parametrize("fap", [33, 34])
 def test_a_raised_middle_brow_leaves_no_vertex_still_beside_the_outer_brow(fap):
     # blend_group's valley around another point of the group: each share falls as the

@@ -46,6 +46,9 @@ DEFAULT_JAW = "rotation"
 EYEBALL_RADIUS_RANGE = (0.08, 0.32)
 #: Largest RMS residual of an eyeball's sphere fit, as a fraction of its radius.
 EYEBALL_MAX_RESIDUAL = 0.08
+#: An iris part without an eyeball (:func:`find_iris_disc`) lies within this of its pupil, in
+#: ES0 (an iris is 12 mm across, ES0 about 63 mm).
+IRIS_DISC_REACH = 0.15
 #: Head pivot (7.1) estimated when unlabelled, face frame, in ES0 from the pupils' midpoint:
 #: the occipital condyles sit about 55 mm below the eyes and 70 mm behind the corneas.
 HEAD_PIVOT_ESTIMATE = (0.0, -0.85, -1.1)
@@ -303,6 +306,40 @@ def find_eyeball(vertices: np.ndarray, labels: np.ndarray, pupil: np.ndarray,
     return center, np.flatnonzero(np.isin(labels, parts)).astype(np.int64)
 
 
+def find_iris_disc(vertices: np.ndarray, labels: np.ndarray, pupil_vertex: int,
+                   frame: FaceFrame, es0: float) -> tuple[np.ndarray, np.ndarray] | None:
+    """An iris without an eyeball: the pupil's own small part, turning about an estimate.
+
+    Some faces model the iris alone, a disc or cap in front of the skin's eye opening with no
+    ball behind it (MediaPipe's face with iris: a centre and four rim points). It is the eye
+    all the same: the gaze turns it, thrust moves it. It turns about the eyeball's centre
+    estimated :data:`EYEBALL_RADIUS_ESTIMATE` ES0 behind the pupil, the centre the lids then
+    turn about too.
+
+    Parameters
+    ----------
+    vertices : (n, 3) float
+        Mesh coordinates.
+    labels : (n,) int
+        Connected component of each vertex.
+    pupil_vertex : int
+        The pupil's (3.5 or 3.6) vertex.
+    frame : FaceFrame
+    es0 : float
+        ES0, mesh units.
+
+    Returns
+    -------
+    (center (3,) float, vertex ids (k,) int64), or None where the pupil's part is no such disc
+    (it is the skin, or reaches beyond :data:`IRIS_DISC_REACH` ES0 of the pupil).
+    """
+    ids = np.flatnonzero(labels == labels[pupil_vertex])
+    pupil = vertices[pupil_vertex]
+    if len(ids) < 2 or np.linalg.norm(vertices[ids] - pupil, axis=1).max() > IRIS_DISC_REACH * es0:
+        return None
+    return pupil - EYEBALL_RADIUS_ESTIMATE * es0 * frame.axes[2], ids.astype(np.int64)
+
+
 def _face_point(frame: FaceFrame, face_xyz: np.ndarray) -> np.ndarray:
     return frame.origin + np.asarray(face_xyz, float) @ frame.axes
 
@@ -503,6 +540,10 @@ def jaw_rotation(builder: RegionBuilder, rig: Mapping, labels: np.ndarray,
         if barrier.name == "lips":
             w = jaw_around_mouth(builder, barrier, w)
     w *= head_w
+    # A vertex no kept face uses (a hidden helper's: MakeHuman's hair strips hang from the crown
+    # to the neck) is no part of the jaw: by its position alone, a strip's two edges took the
+    # jaw's and the neck's weights, one end still beside the other.
+    w[~builder.solver.referenced] = 0.0
     # Where the plane, the condyles' or the neck's fade fit within an edge or two (MakeHuman's
     # half-ES0 throat edges), a vertex was held still beside its moving neighbours.
     # Only within the fade: what turns fully with the jaw (the chin) or not at all stays so.
@@ -653,6 +694,7 @@ def build_rotations(vertices: np.ndarray, faces: np.ndarray, rig: Mapping, regio
     fdp = rig["fdp"]
 
     found = []
+    discs = []
     centers: dict[str, np.ndarray] = {}
     for pupil_id, faps in (("3.5", (23, 25)), ("3.6", (24, 26))):
         if pupil_id not in fdp:
@@ -660,15 +702,23 @@ def build_rotations(vertices: np.ndarray, faces: np.ndarray, rig: Mapping, regio
             continue
         result = find_eyeball(v, labels, v[builder.fdp_vertex(pupil_id)], frame, es0)
         if isinstance(result, str):
-            notes[f"eyeball {pupil_id}"] = f"no eyeballs: {result}"
-            continue
+            disc = find_iris_disc(v, labels, builder.fdp_vertex(pupil_id), frame, es0)
+            if disc is None:
+                notes[f"eyeball {pupil_id}"] = f"no eyeballs: {result}"
+                continue
+            result = disc
+            discs.append(pupil_id)
         center, ids = result
         found.append(pupil_id)
-        centers[pupil_id] = center
+        if pupil_id not in discs:  # the lids make the same estimate and say so
+            centers[pupil_id] = center
         for fap in faps:
             out[str(fap)] = _entry(pupil_id, "eyeball", center, table_axis(fap, frame), AU, ids,
                                    np.ones(len(ids)))
-    notes["eyeballs"] = (f"eyeballs found behind {', '.join(found)}" if len(found) == 2 else
+    notes["eyeballs"] = (f"eyeballs found behind {', '.join(found)}"
+                         + (f" (iris discs at {', '.join(discs)}, turning about the centre "
+                            f"estimated {EYEBALL_RADIUS_ESTIMATE} ES0 behind)" if discs else "")
+                         if len(found) == 2 else
                          "no eyeballs: " + "; ".join(n for k, n in notes.items()
                                                       if k.startswith("eyeball ")))
     for key in [k for k in notes if k.startswith("eyeball ")]:
