@@ -247,12 +247,15 @@ def test_ict_eyeballs_head_and_jaw():
 
 
 @needs_corpus
-def test_mediapipe_has_no_eyeballs_and_a_note():
+def test_mediapipe_has_iris_discs_without_eyeballs_and_a_note():
+    # Each iris is its own five-vertex part with no ball behind: it turns about an estimate.
     vertices, faces, info = mediapipe_mesh()
     data = animation_data(vertices, faces, info["rig"])
     rots = data["rotations"]
-    assert not {"23", "24", "25", "26"} & set(rots)
-    assert data["animation_notes"]["eyeballs"].startswith("no eyeballs:")
+    assert {"23", "24", "25", "26"} <= set(rots)
+    assert all(len(rots[k]["vertices"]) == 5 for k in ("23", "24", "25", "26"))
+    assert "iris discs at 3.5, 3.6" in data["animation_notes"]["eyeballs"]
+    assert "estimated eyeball centre" in data["animation_notes"]["lids"]
     assert {"48", "49", "50", "3"} <= set(rots)
     assert "3" not in data["facedeftables"]  # the jaw is a rotation by default
     translated = animation_data(vertices, faces, info["rig"], jaw="translation")

@@ -17,7 +17,7 @@ from autofdp.animate.deform import Deformer, unidirectional_faps
 from autofdp.fapu import FaceFrame
 from autofdp.geometry.components import connected_parts
 from autofdp.resources import fap_table
-from autofdp.rig.facedeftable import blend_group, field_directions, translation_faps
+from autofdp.rig.facedeftable import SHEPARD_FLOOR, blend_group, field_directions, translation_faps
 from autofdp.rig.regions import Region
 from autofdp.workflow import add_animation_data
 
@@ -94,9 +94,9 @@ def test_fields_are_blended_so_equal_values_do_not_add_up(name):
         along = moved @ _table_axis(rig, faps[0])
         limit = 256.0 * rig["fapu"][unit + "0"] / 1024.0
         # Unblended, the inner and outer lip points (a millimetre or two apart) move the lip
-        # twice as far; blended, never beyond the value (2 %: tables stored to 6 digits and
-        # played in float32).
-        assert along.max() <= limit * 1.02, (faps, along.max() / limit)
+        # twice as far; blended, never beyond the value but for the share each FAP keeps in its
+        # partner's valley (SHEPARD_FLOOR; 2 %: tables stored to 6 digits, played in float32).
+        assert along.max() <= limit * (1.02 + SHEPARD_FLOOR), (faps, along.max() / limit)
 
 
 def test_blend_group_is_exact_at_each_fdp_and_a_partition_between():
@@ -115,8 +115,12 @@ def test_blend_group_is_exact_at_each_fdp_and_a_partition_between():
     full = np.zeros((2, 21))
     full[0, a.vertices], full[1, b.vertices] = wa, wb
     assert full[0, 5] == 1.0 and full[1, 9] == 1.0
-    assert full[0, 9] == 0.0 and full[1, 5] == 0.0  # each point moves by its own FAP only
-    assert full.sum(axis=0).max() <= 1.0 + 1e-12  # equal values never add up
+    # At the other's point each FAP keeps the floor of its own weight: the point is not left
+    # wholly to its own FAP (a still vertex when the other moves alone on a coarse mesh).
+    phi = 0.5 * (1 + np.cos(np.pi * 4 / 8))
+    assert full[0, 9] == pytest.approx(SHEPARD_FLOOR * phi)
+    assert full[1, 5] == pytest.approx(SHEPARD_FLOOR * phi)
+    assert full.sum(axis=0).max() <= 1.0 + SHEPARD_FLOOR + 1e-12  # equal values barely add up
     # A valley, not a pinned vertex: beside the other's point each field is still small (the
     # motion check calls a vertex pinned when it moves < 20 % of neighbours that move > 30 %).
     for w, other in ((full[0], 9), (full[1], 5)):
@@ -369,6 +373,15 @@ def test_no_vertex_is_held_still_beside_a_mouth_corner(name, fap):
     # On the MediaPipe face the cut went on past the corner along the inner lip's last edge,
     # which climbs out of the mouth, and cut the upper lip off the cheek above the corner.
     mesh, _, deformer = rigged(name)
+    assert len(_pinned(mesh, deformer, fap)) == 0, _pinned(mesh, deformer, fap)
+
+
+@pytest.mark.parametrize("fap", [6, 7, 12, 13])
+def test_an_inner_lip_corner_moved_alone_drags_its_outer_twin(fap):
+    # MediaPipe's inner and outer lip corners (2.4 / 8.3, 2.5 / 8.4) are one edge apart: left
+    # wholly to its own FAP (53, 54, 59, 60), the outer corner stood still while everything
+    # around it moved with the inner corner's FAP.
+    mesh, _, deformer = rigged("canonical")
     assert len(_pinned(mesh, deformer, fap)) == 0, _pinned(mesh, deformer, fap)
 
 

@@ -261,7 +261,9 @@ def eyeball_tables(tables: dict, rots: Mapping, rig: Mapping, vertices: np.ndarr
         rho = np.linalg.norm(radial, axis=1)
         rho_p, rho_i = PUPIL_RADIUS * irisd0, IRIS_RADIUS * irisd0
         share = np.where(rho < rho_p, rho / rho_p, (rho_i - rho) / (rho_i - rho_p))
-        keep = (ahead > 0) & (rho > 0) & (rho < rho_i)
+        # share > 1e-6: a vertex on the iris's rim (MediaPipe's iris is its rim and centre)
+        # moves nothing, whichever way the rounding of a stored centre puts it
+        keep = (ahead > 0) & (rho > 0) & (rho < rho_i) & (share > 1e-6)
         if not keep.any():
             continue
         motion = 0.5 * share[keep, None] * radial[keep] / rho[keep, None]

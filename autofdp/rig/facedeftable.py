@@ -248,6 +248,12 @@ def carried_weights(regions: Sequence) -> tuple[np.ndarray, np.ndarray]:
 #: on a short edge beside MakeHuman's outer brow point stood still while those beyond moved);
 #: the lower, the steeper the cusp at the point itself (0.5: points an edge apart pinned).
 SHEPARD_POWER = 1.5
+#: The least share of its own weight a FAP keeps in its group's valleys, at and around the
+#: group's other points: the lips' inner and outer points are a millimetre apart, one edge on a
+#: coarse mesh, and a point left wholly to its own FAP stood still beside its moving neighbours
+#: when the other FAP moved alone. The cost: FAPs of one group set alike move those points up to
+#: this much beyond their value.
+SHEPARD_FLOOR = 0.1
 
 
 def blend_group(regions: Sequence) -> list[np.ndarray]:
@@ -263,11 +269,14 @@ def blend_group(regions: Sequence) -> list[np.ndarray]:
     ``E = 1 - prod_m (1 - phi_m)``,
 
     with ``phi_m`` a region's own weight (its fall-off, barriers and side fade) and ``d_m`` the
-    geodesic distance to its FDP. So ``W_k`` is exactly 1 at FDP k and 0 at the group's other
-    FDPs (any combination of the group's FAPs moves each point by exactly its own value), the
-    group's weights never sum above ``E <= 1`` (equal values never add up), and each weight is
-    a smooth function of the distances: around another point of the group it has a valley as
-    wide as the points are apart, not a single vertex held still.
+    geodesic distance to its FDP. So ``W_k`` is exactly 1 at FDP k (any combination of the
+    group's FAPs moves each point by its own value but for the floor below), the group's
+    weights never sum above ``E <= 1`` but for the floor, and each weight is a smooth function
+    of the distances: around another point of the group it has a valley as wide as the points
+    are apart, not a single vertex held still. Where that valley is one edge wide (the lips'
+    inner and outer points on a coarse mesh), a FAP keeps :data:`SHEPARD_FLOOR` of its own
+    weight in its partner's valley (:func:`partner_floor`): equal values then move those
+    points at most that share beyond their value.
 
     Parameters
     ----------
@@ -300,7 +309,44 @@ def blend_group(regions: Sequence) -> list[np.ndarray]:
     blended = share * envelope
     # Two of the group's points on one vertex are one point: each FAP moves it fully.
     blended[:, owned] = at_fdp[:, owned].astype(float)
+    floor = partner_floor(phi, dist, at_fdp)
+    blended = np.where(floor > blended, floor, blended)
     return [blended[k, np.searchsorted(ids, r.vertices)] for k, r in enumerate(regions)]
+
+
+def partner_floor(phi: np.ndarray, dist: np.ndarray, at_fdp: np.ndarray) -> np.ndarray:
+    """The least weight of each FAP in its partner's valley (:func:`blend_group`), ``(g, n)``.
+
+    A FAP's partner is the group's point nearest its own (the inner lip point's outer twin).
+    Where a vertex is nearer the partner than the FAP's own point, the FAP keeps
+    :data:`SHEPARD_FLOOR` of its own weight ``phi``; the floors at a vertex are scaled to sum to
+    at most :data:`SHEPARD_FLOOR`.
+
+    Parameters
+    ----------
+    phi : (g, n) float
+        Each region's own weight on the group's vertices.
+    dist : (g, n) float
+        Geodesic distance to each region's FDP (inf outside it), mesh units.
+    at_fdp : (g, n) bool
+        Each region's FDP vertex (and its welded copies).
+
+    Returns
+    -------
+    (g, n) float64
+    """
+    g = len(phi)
+    floor = np.zeros_like(phi, dtype=float)
+    for k in range(g):
+        apart = [dist[k, at_fdp[m]].min() if m != k and at_fdp[m].any() else np.inf
+                 for m in range(g)]
+        partner = int(np.argmin(apart))
+        if not np.isfinite(apart[partner]):
+            continue
+        valley = dist[partner] < dist[k]
+        floor[k, valley] = SHEPARD_FLOOR * np.clip(phi[k, valley], 0.0, 1.0)
+    total = floor.sum(axis=0)
+    return floor * np.minimum(1.0, SHEPARD_FLOOR / np.maximum(total, 1e-30))
 
 
 def groups_of(faps: Collection[int]) -> list[list[int]]:
