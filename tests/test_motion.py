@@ -475,6 +475,15 @@ def test_a_lowered_lower_lip_slides_back_and_out_a_raised_one_does_not(name):
         assert abs(out) > 0.3  # the mid points are well off the midline
 
 
+def test_a_blink_draws_no_bottom_lid_of_an_eye_shut_at_rest():
+    # The scan's eyes are surfaced over (its pupils' notes say shut): its bottom lid drawn
+    # alone sheared the seam where the lids meet, one vertex still beside moving ones.
+    mesh, rig, deformer = rigged("lps")
+    assert all("shut" in rig["fdp"][p].get("note", "") for p in ("3.5", "3.6"))
+    assert not {"19", "20"} & set(rig["facedeftables"])
+    assert {"19", "20"} <= set(rig["rotations"])  # the lids still turn
+
+
 def test_a_blink_draws_the_bottom_lid_toward_the_nose_only_when_closing():
     # FAP 19/20 also have a table (rig.assemble.blink_draws_lower_lid): closing, the bottom
     # lid's margin goes BLINK_NASAL_DRIFT ES0 toward the nose at 1024; opening wider (a negative

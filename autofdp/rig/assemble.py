@@ -7,7 +7,7 @@
 from __future__ import annotations
 
 import json
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Collection, Mapping
 
 import numpy as np
 import scipy.sparse as sp
@@ -453,7 +453,7 @@ def make_tables(builder: RegionBuilder, rig: Mapping, regions: Mapping, rots: Ma
     lowered_lip_slides(tables, builder.face_coords, builder.frame, builder.fapu)
     eyeball_tables(tables, rots, rig, builder.vertices)
     blink_draws_lower_lid(tables, rots, builder.frame, builder.fapu,
-                          builder.labels == builder.skin)
+                          builder.labels == builder.skin, shut_eyes(rig))
     carry(tables, None)
     return tables
 
@@ -503,20 +503,28 @@ def lowered_lip_slides(tables: Mapping[int, facedeftable.FaceDefTable], face: np
 BLINK_NASAL_DRIFT = 0.02
 
 
+def shut_eyes(rig: Mapping) -> set[str]:
+    """The pupils (3.5, 3.6) of eyes the labeller found shut or surfaced over (its note says so,
+    as :func:`autofdp.label.to_rig.assemble_rig` reads it for the FAPU)."""
+    return {p for p in ("3.5", "3.6") if "shut" in rig["fdp"].get(p, {}).get("note", "")}
+
+
 def blink_draws_lower_lid(tables: dict, rots: Mapping, frame, fapu: Mapping[str, float],
-                          skin: np.ndarray) -> None:
+                          skin: np.ndarray, shut: Collection[str] = ()) -> None:
     """Tables for FAP 19 and 20 on top of their lid rotations: the bottom lid drawn nasally.
 
     The bottom lid's field is its own lid rotation's (FAP 21/22: the margin, fading toward the
     cheek and past the corners) on the skin (``skin``, (n,) bool: the lashes and films on it
     are carried afterwards, as in every table); the top lid's FAP adds the drift for positive
-    values only.
+    values only. An eye shut or surfaced over at rest (its pupil in ``shut``, see
+    :func:`shut_eyes`) has nothing to close, and its bottom lid drawn alone sheared the seam
+    where the lids meet: it gets no table.
     """
     x_axis = np.asarray(frame.axes[0], float)
     scale = BLINK_NASAL_DRIFT * fapu["ES0"] / fapu["IRISD0"]  # IRISD per unit of motion
-    for fap, lower, side in ((19, "21", 1.0), (20, "22", -1.0)):
+    for fap, lower, side, pupil in ((19, "21", 1.0, "3.5"), (20, "22", -1.0, "3.6")):
         entry = rots.get(lower)
-        if entry is None or str(fap) not in rots:
+        if entry is None or str(fap) not in rots or pupil in shut:
             continue
         ids = np.asarray(entry["vertices"], np.int64)
         # as the rig stores them (rotations_entry), so that rebuild_fdp makes the same table
