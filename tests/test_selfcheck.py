@@ -485,3 +485,41 @@ def test_jaw_corners_in_front_of_a_broader_head_are_doubted():
     doubts = check_labelling(moved, jaw_widths=widths)
     assert [d.code for d in doubts] == ["jaw"], doubts
     assert doubts[0].fdps == ("2.13", "2.14")
+
+
+def _front_depths(vertices, faces, rig) -> dict[str, float]:
+    from autofdp.label.labeller import front_depths
+    from autofdp.render.raycast import SurfaceCaster
+
+    frame = FaceFrame.from_dict(rig["frame"])
+    points = selfcheck.face_points(rig)
+    looked = {i: points[i] for i in selfcheck.landmark_points(rig) if i in points}
+    return front_depths(SurfaceCaster(vertices, faces), looked, frame.origin, frame.axes,
+                        float(rig["fapu"]["ES0"]))
+
+
+def test_a_face_hidden_from_its_front_is_doubted():
+    """The bundled face's landmark points are seen from in front (a ray along the face's -z
+    meets each first); behind a plate 0.5 ES0 in front of the face (as Panda3D's sample panda's
+    were, labelled from its shape with the face frame looking up into its cut neck: 0.05 of
+    them seen, exit 0 and no doubt before this check) none is: a ``front`` doubt."""
+    mesh, rig = labelled("fixture")
+    faces = np.asarray(mesh.surface.faces)
+    depths = _front_depths(mesh.vertices, faces, rig)
+    p = selfcheck.face_points(rig)
+    assert len(selfcheck.front_hidden(p, depths)) <= 0.1 * len(depths)
+    assert check_labelling(rig, front_depths=depths) == []
+
+    frame = FaceFrame.from_dict(rig["frame"])
+    es0 = float(rig["fapu"]["ES0"])
+    z = max(q[2] for q in p.values()) + 0.5
+    corners = np.array([[-4.0, -4.0, z], [4.0, -4.0, z], [4.0, 4.0, z], [-4.0, 4.0, z]])
+    plate = frame.origin + es0 * corners @ frame.axes
+    n = len(mesh.vertices)
+    vertices = np.vstack([mesh.vertices, plate])
+    faces = np.vstack([faces, [[n, n + 1, n + 2], [n, n + 2, n + 3]]])
+    depths = _front_depths(vertices, faces, rig)
+    assert selfcheck.front_hidden(p, depths) == sorted(depths, key=selfcheck._sort_key)
+    doubts = check_labelling(rig, front_depths=depths)
+    assert [d.code for d in doubts] == ["front"], doubts
+    assert set(doubts[0].fdps) == set(depths)

@@ -385,8 +385,35 @@ def self_check(scene: LabelScene, rig: dict, spread: dict[str, float]) -> list[D
     asymmetry = head_asymmetry(images, (on_surface - origin) @ axes.T / es0)
     profile = chin_profile(scene.caster, points, plane, origin, axes, es0)
     widths = jaw_widths(scene.caster, points, origin, axes, es0)
+    looked = {i: points[i] for i in landmark_points(rig) if i in points}
+    front = front_depths(scene.caster, looked, origin, axes, es0)
     return check_labelling(rig, spread={i: s / es0 for i, s in spread.items()},
-                           asymmetry=asymmetry, chin_profile=profile, jaw_widths=widths)
+                           asymmetry=asymmetry, chin_profile=profile, jaw_widths=widths,
+                           front_depths=front)
+
+
+def front_depths(caster: SurfaceCaster, points: dict[str, np.ndarray], origin: np.ndarray,
+                 axes: np.ndarray, es0: float) -> dict[str, float]:
+    """Where the surface is first met from in front of each point
+    (:func:`autofdp.label.selfcheck.front_hidden`).
+
+    Parameters are as :func:`chin_profile`'s (``points`` face frame in ES0).
+
+    Returns
+    -------
+    dict of FDP id to float
+        Per point, z (ES0, face frame) of the first hit of a ray cast along -z through its x
+        and y from 1 ES0 in front of every point; -inf where the ray missed.
+    """
+    if not points:
+        return {}
+    ids = list(points)
+    starts = np.array([points[i] for i in ids], float)
+    front = float(starts[:, 2].max()) + 1.0
+    starts[:, 2] = front
+    hits = caster.cast(origin + es0 * starts @ axes, np.tile(-axes[2], (len(ids), 1)))
+    depth = np.where(hits.hit, front - hits.distance / es0, -np.inf)
+    return dict(zip(ids, depth.tolist(), strict=True))
 
 
 def jaw_widths(caster: SurfaceCaster, points: dict[str, np.ndarray], origin: np.ndarray,

@@ -33,7 +33,7 @@ class Doubt:
     ----------
     code : str
         What failed: one of :data:`DOUBT_CODES` (``mirror``, ``order``, ``proportions``,
-        ``lips``, ``ears``, ``chin``, ``jaw``, ``skull``, ``symmetry``, ``views``,
+        ``lips``, ``ears``, ``chin``, ``jaw``, ``skull``, ``front``, ``symmetry``, ``views``,
         ``confidence`` or ``hint``).
     message : str
         One line for the user: what is wrong and what to do.
@@ -52,7 +52,7 @@ class Doubt:
 
 #: Doubt codes a rig may hold.
 DOUBT_CODES = ("mirror", "order", "proportions", "lips", "ears", "chin", "jaw", "skull",
-               "symmetry",
+               "front", "symmetry",
                "views", "confidence", "hint")
 
 
@@ -253,6 +253,20 @@ JAW_CORNERS = {"2.13": 1.0, "2.14": -1.0}
 #: 6.44. Each limit sits about 1.25x from both.
 SKULL_REACH_LIMIT = {"11.4": 3.4, "11.6": 4.2}
 
+#: The face is seen from in front: a landmark point is seen when a ray cast along the face's
+#: -z from in front of every point, through the point's x and y, first meets the surface no
+#: more than :data:`FRONT_TOLERANCE` ES0 in front of it. The share seen must be at least
+#: :data:`FRONT_SEEN_SHARE`. Corpus, goat, Suzanne: 0.79-1.00 (the goat lowest: its mouth under
+#: the snout; ICT, LPS, MakeHuman 0.92-0.95, the eyelids' and lips' inner points hidden);
+#: Panda3D's low-poly walking panda's head (``models/panda-model.egg.pz``, labelled on its
+#: features from its shape): 0.73, its gape's lips and corners under the snout;
+#: Panda3D's sample panda (``models/panda.egg.pz``, its head cut at the neck) labelled from five
+#: points its shape gave (the "mouth" on its hat's band above the eyes, the "nose tip" on its
+#: neck's cut), the face frame looking up into its neck: 0.05 (exit 0 before this check, every
+#: point off its feature, the other checks silent: the points are a face in their own frame).
+#: 0.5 sits 1.5x under the walking panda, 10x over the sample panda's.
+FRONT_TOLERANCE, FRONT_SEEN_SHARE = 0.05, 0.5
+
 #: The ear points that :func:`_check_ears` looks at.
 EAR_POINTS = tuple(f"10.{k}" for k in range(1, 11))
 
@@ -264,6 +278,7 @@ def check_labelling(
     asymmetry: float | None = None,
     chin_profile: np.ndarray | None = None,
     jaw_widths: Mapping[str, np.ndarray] | None = None,
+    front_depths: Mapping[str, float] | None = None,
 ) -> list[Doubt]:
     """Every doubt about a labelled rig (empty when none).
 
@@ -284,6 +299,10 @@ def check_labelling(
         the head reaches at the corner's height, every :data:`JAW_WIDENING_STEP` from the
         corner's depth back :data:`JAW_WIDENING_REACH` (nan where a ray missed):
         :func:`jaw_widening`.
+    front_depths : dict of FDP id to float, optional
+        Per landmark point, the depth (z, ES0) where a ray cast along -z from in front of the
+        face through its x and y first met the surface (-inf where it missed):
+        :func:`front_hidden`.
     """
     points = face_points(rig)
     ids = set(landmark_points(rig))
@@ -304,6 +323,10 @@ def check_labelling(
             "the chin is not on the lower jaw", ("8.2", "2.1")))
     if jaw_widths:
         doubt = _check_jaw(points, jaw_widths)
+        if doubt is not None:
+            doubts.append(doubt)
+    if front_depths:
+        doubt = _check_front(points, front_depths, ids)
         if doubt is not None:
             doubts.append(doubt)
     if asymmetry is not None and asymmetry > HEAD_ASYMMETRY_LIMIT:
@@ -494,6 +517,29 @@ def _check_jaw(p: Mapping[str, np.ndarray], widths: Mapping[str, np.ndarray]) ->
                  f"(worst {worst} {off[worst]:.2f} ES0 > {JAW_WIDENING_LIMIT}, within "
                  f"{JAW_WIDENING_REACH} ES0 behind): they are not on the jaw's corner: "
                  + " ".join(fdps), fdps)
+
+
+def front_hidden(p: Mapping[str, np.ndarray], depths: Mapping[str, float]) -> list[str]:
+    """The points of ``depths`` that something in front of them hides (``p`` face frame in
+    ES0, ``depths`` as :func:`check_labelling`'s ``front_depths``): the surface seen from in
+    front along the point's ray is more than :data:`FRONT_TOLERANCE` ES0 in front of it."""
+    return sorted((i for i, z in depths.items() if i in p and z > p[i][2] + FRONT_TOLERANCE),
+                  key=_sort_key)
+
+
+def _check_front(p: Mapping[str, np.ndarray], depths: Mapping[str, float], ids: set[str]
+                 ) -> Doubt | None:
+    looked = {i: z for i, z in depths.items() if i in ids and i in p}
+    if not looked:
+        return None
+    hidden = front_hidden(p, looked)
+    seen = 1.0 - len(hidden) / len(looked)
+    if seen >= FRONT_SEEN_SHARE:
+        return None
+    return Doubt("front", f"the face is not seen from in front: {len(hidden)} of {len(looked)} "
+                 f"points are behind the surface seen from the face's front (seen "
+                 f"{seen:.2f} < {FRONT_SEEN_SHARE}): the face may be labelled looking into or "
+                 "out of the head", tuple(hidden))
 
 
 def nose_tip_drop(p: Mapping[str, np.ndarray]) -> float | None:
