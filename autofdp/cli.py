@@ -221,7 +221,7 @@ def convert_command(args: argparse.Namespace) -> int:
 
 
 def demo_command(args: argparse.Namespace) -> int:
-    """``autofdp demo``: label the bundled face and animate the paper's expressions."""
+    """``autofdp demo``: label the bundled head and photo face and animate them."""
     from autofdp.workflow import run_demo
 
     run_demo(Path(args.output), report=Reporter(args.quiet))
@@ -336,7 +336,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="print JSON")
     p.set_defaults(func=fap_info_command)
 
-    p = sub.add_parser("demo", parents=[common], help="label the bundled face and animate it")
+    p = sub.add_parser("demo", parents=[common],
+                       help="label the bundled head and photo face and animate them")
     p.add_argument("-o", "--output", default="demo_out", help="output folder (default demo_out)")
     p.add_argument("-q", "--quiet", action="store_true")
     p.set_defaults(func=demo_command)

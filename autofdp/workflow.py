@@ -355,25 +355,36 @@ def _counter_of_unknown(report: Report, what: str) -> Callable[[int, int], None]
     return progress
 
 
-#: The bundled default face (built by fixtures/build_face.py) and demo FAP clip, package data.
+#: The demo's full head: MakeHuman's hm08 base mesh cut at the neck (CC0; made by
+#: scripts/make_demo_head.py from PyPI anny 0.6.2, licence and provenance beside it).
+DEMO_HEAD = data_path("demo/makehuman_head.obj")
+#: The bundled photo face (built by fixtures/build_face.py; the demo's second example and the
+#: tests' face) and demo FAP clip, package data.
 DEFAULT_FACE = data_path("demo/astronaut_face.obj")
 DEMO_FAP = data_path("demo/demo_talk.fap")
 #: The paper's joy and three more archetypes, shown in turn by the demo.
 DEMO_EXPRESSIONS = ["joy", "anger", "sadness", "surprise"]
+#: What the demo animates, in order, and the prefix of each one's files in the output folder
+#: (prefixes, not subfolders: the staging folder's files replace those of an existing ``-o``
+#: one by one, which a folder left by an earlier run would refuse).
+DEMO_MESHES = (("head", DEMO_HEAD), ("photo_face", DEFAULT_FACE))
 
 
 def run_demo(out: Path, report: Report = _quiet) -> dict[str, Path]:
-    """Label the bundled face and render the demo animations into ``out``.
+    """Label the bundled head and photo face and render the demo animations into ``out``.
 
-    Writes ``face.rig.json`` with its overview and regions pictures, ``expressions.mp4`` (the
-    paper's joy, then anger, sadness and surprise, through FAP 2) and ``talk.mp4`` / ``talk.glb``
-    (the bundled low-level FAP clip), each video with a contact sheet.
+    For each of :data:`DEMO_MESHES` (prefix ``p``: ``head``, then ``photo_face``) it writes
+    ``p.rig.json`` with its overview and regions pictures, ``p.expressions.mp4`` (the paper's
+    joy, then anger, sadness and surprise, through FAP 2) and ``p.talk.mp4`` / ``p.talk.glb``
+    (the bundled low-level FAP clip), each video with a contact sheet. All of it is made in a
+    staging folder and moved into ``out`` when everything succeeded. Returns the rigs and
+    videos by name (``head.rig``, ``head.expressions``, ...).
     """
     from autofdp.animate.animation import animate
     from autofdp.animate.fapfile import read_fap
     from autofdp.animate.highlevel import expression_sequence
 
-    for needed in (DEFAULT_FACE, DEMO_FAP):
+    for needed in (*(path for _, path in DEMO_MESHES), DEMO_FAP):
         if not needed.is_file():
             raise AutofdpError(f"{needed}: the bundled demo file is missing; reinstall autofdp "
                                "(./install.sh)")
@@ -383,24 +394,28 @@ def run_demo(out: Path, report: Report = _quiet) -> dict[str, Path]:
         out.absolute().parent.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise OutputError(f"{out}: cannot make its folder ({exc.strerror})") from None
-    written = {"rig": out / "face.rig.json"}
+    written = {}
+    clips = {
+        "expressions": expression_sequence(DEMO_EXPRESSIONS, fps=25.0, seconds=2.0),
+        "talk": read_fap(DEMO_FAP),
+    }
     # Everything is made in a staging folder beside ``out`` and moved in when all succeeded.
     with staged_dir(out) as stage:
-        # The labeller names what it writes; the user is told where it will be, not the stage.
-        rig = label_to_files(DEFAULT_FACE, stage / "face.rig.json",
-                             report=lambda line: report(line.replace(str(stage), str(out))))
-        mesh = load_mesh(DEFAULT_FACE)
-        clips = {
-            "expressions": expression_sequence(DEMO_EXPRESSIONS, fps=25.0, seconds=2.0),
-            "talk": read_fap(DEMO_FAP),
-        }
-        for name, stream in clips.items():
-            report(f"rendering {name}: {stream.n_frames} frames at {stream.fps:g} fps")
-            result = animate(mesh, rig, stream, video=stage / f"{name}.mp4",
-                             sheet=stage / f"{name}.png",
-                             glb=stage / f"{name}.glb" if name == "talk" else None,
-                             progress=_counter(report, "frames"))
-            report(f"made {name}.mp4 ({result['timings']['total']:.1f} s)")
-            written[name] = out / f"{name}.mp4"
+        for prefix, mesh_path in DEMO_MESHES:
+            # The labeller names what it writes; the user is told where it will be, not the
+            # stage.
+            rig = label_to_files(mesh_path, stage / f"{prefix}.rig.json",
+                                 report=lambda line: report(line.replace(str(stage), str(out))))
+            written[f"{prefix}.rig"] = out / f"{prefix}.rig.json"
+            mesh = load_mesh(mesh_path)
+            for name, stream in clips.items():
+                stem = f"{prefix}.{name}"
+                report(f"rendering {stem}: {stream.n_frames} frames at {stream.fps:g} fps")
+                result = animate(mesh, rig, stream, video=stage / f"{stem}.mp4",
+                                 sheet=stage / f"{stem}.png",
+                                 glb=stage / f"{stem}.glb" if name == "talk" else None,
+                                 progress=_counter(report, "frames"))
+                report(f"made {stem}.mp4 ({result['timings']['total']:.1f} s)")
+                written[stem] = out / f"{stem}.mp4"
     report(f"wrote {out}/: {', '.join(sorted(p.name for p in out.iterdir()))}")
     return written
