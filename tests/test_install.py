@@ -80,7 +80,8 @@ def test_a_built_wheel_carries_the_demo_and_the_models(tmp_path):
     names = set(zipfile.ZipFile(wheel).namelist())
     for needed in ["autofdp/data/demo/astronaut_face.obj", "autofdp/data/demo/astronaut_face.mtl",
                    "autofdp/data/demo/astronaut_face.png", "autofdp/data/demo/demo_talk.fap",
-                   "autofdp/data/demo/README.md", "autofdp/data/fap_table.csv",
+                   "autofdp/data/demo/README.md", "autofdp/data/demo/makehuman_head.obj",
+                   "autofdp/data/demo/makehuman_head.LICENSE.md", "autofdp/data/fap_table.csv",
                    "autofdp/models/face_landmark.tflite", "autofdp/models/LICENSE.mediapipe",
                    "autofdp/data/expressions.csv", "autofdp/data/visemes.csv"]:
         assert needed in names, f"{needed} is not in {wheel.name}"
@@ -90,6 +91,7 @@ def test_a_built_wheel_carries_the_demo_and_the_models(tmp_path):
     code = ("import autofdp.workflow as p, autofdp.detect.landmarks as l; "
             f"assert str(p.DEFAULT_FACE).startswith({str(site)!r}), p.DEFAULT_FACE; "
             "assert p.DEFAULT_FACE.is_file() and p.DEMO_FAP.is_file(); "
+            f"assert str(p.DEMO_HEAD).startswith({str(site)!r}) and p.DEMO_HEAD.is_file(); "
             "l.LandmarkDetector(); print('ok')")
     done = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True,
                           text=True, env={**os.environ, "PYTHONPATH": str(site)})

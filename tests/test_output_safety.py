@@ -187,7 +187,8 @@ def test_demo_names_the_files_where_they_end_up(tmp_path, capsys):
     assert main(["demo", "-o", str(out)]) == 0
     printed = capsys.readouterr()
     lines = [line for line in (printed.out + printed.err).splitlines() if "wrote" in line]
-    assert any(str(out / "face.rig.json") in line for line in lines), lines
+    for rig in ("head.rig.json", "photo_face.rig.json"):
+        assert any(str(out / rig) in line for line in lines), lines
     assert not [line for line in lines if ".tmp" in line], lines
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]
 
