@@ -21,11 +21,14 @@ SHARED = REPO.parent / "shared"
 MESHES = SHARED / "corpus" / "meshes"
 FAPS = SHARED / "corpus" / "fap"
 FIXTURE_FACE = REPO / "autofdp" / "data" / "demo" / "astronaut_face.obj"
+#: The demo's full head (package data, always there).
+DEMO_HEAD = REPO / "autofdp" / "data" / "demo" / "makehuman_head.obj"
 
 CORPUS = {
     "ict": MESHES / "ict_facekit" / "generic_neutral_mesh.obj",
     "canonical": MESHES / "mediapipe_canonical" / "canonical_face_model.obj",
     "iris": MESHES / "mediapipe_canonical" / "face_model_with_iris.obj",
+    "head": DEMO_HEAD,
     "lps": MESHES / "lee_perry_smith" / "LeePerrySmith.glb",
     "makehuman": MESHES / "makehuman_base" / "base.obj",
 }

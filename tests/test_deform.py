@@ -356,3 +356,37 @@ def test_an_animation_glb_plays_a_second_interval_as_its_own_target(sphere: np.n
     assert "fap31_raise_l_i_eyebrow_negative" in morphs.names
     played = np.einsum("ft,tkc->fkc", morphs.weights, np.stack(morphs.targets))
     np.testing.assert_allclose(played, two.deform(values) - sphere, atol=1e-4)
+
+
+def test_an_interval_above_a_border_moves_what_is_beyond_it_by_its_own_factors(
+        sphere: np.ndarray) -> None:
+    # A FaceDefTable with an interval border b > 0: 0 <= v <= b moves by v times motion, v > b
+    # by b times motion plus (v - b) times motion_above (a large brow raise drags the forehead).
+    from autofdp.animate.gltf import build_morphs
+
+    rig = synthetic_rig(sphere)
+    table = rig["facedeftables"]["31"]
+    ids, motion = np.asarray(table["vertices"]), np.asarray(table["motion"])
+    above = 0.5 * motion + np.abs(motion[:, 1:2]) * np.array([0.0, 0.0, -0.3])
+    table["motion_above"], table["interval_border"] = above.tolist(), 120.0
+    deformer = Deformer(sphere, rig)
+    scale = UNIT_SCALE[table["unit"]]
+    for value in (80.0, 120.0, 400.0, -300.0):
+        expected = sphere.copy()
+        expected[ids] += scale * (min(value, 120.0) * motion + max(value - 120.0, 0.0) * above)
+        np.testing.assert_allclose(deformer.deform_frame(values_with(f31=value)), expected,
+                                   rtol=0, atol=ATOL)
+    assert deformer.above_faps == [31]
+    # the animation GLB plays it as its own target, weighted by how far beyond the border
+    values = np.stack([values_with(f31=v, f6=40.0) for v in (-600.0, 100.0, 450.0)])
+    morphs = build_morphs(deformer, values, np.arange(len(sphere)))
+    assert "fap31_raise_l_i_eyebrow_above" in morphs.names
+    played = np.einsum("ft,tkc->fkc", morphs.weights, np.stack(morphs.targets))
+    np.testing.assert_allclose(played, deformer.deform(values) - sphere, atol=1e-4)
+    for bad, match in (({"interval_border": 0.0}, "interval_border"),
+                       ({"motion_above": above[:-1].tolist()}, "motion_above")):
+        broken = synthetic_rig(sphere)
+        broken["facedeftables"]["31"].update({"motion_above": above.tolist(),
+                                              "interval_border": 120.0, **bad})
+        with pytest.raises(RigError, match=match):
+            Deformer(sphere, broken)

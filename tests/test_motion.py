@@ -376,6 +376,27 @@ def test_no_vertex_is_held_still_beside_a_mouth_corner(name, fap):
     assert len(_pinned(mesh, deformer, fap)) == 0, _pinned(mesh, deformer, fap)
 
 
+def test_a_large_brow_raise_spreads_over_the_forehead_instead_of_bunching_it():
+    # VREng's surprise (its apex, autofdp/data/expressions.csv) raises the brows 250-410
+    # ENS0/1024: with their regions alone the demo head's skin bunched into one ridge where the
+    # regions end, an edge there squeezed to 0.27 of its length. Above BROW_SHEET_BORDER the
+    # raises reach up the forehead (0.53); half of it is the limit, the skin's own ridge.
+    from autofdp.rig.assemble import BROW_RAISES, BROW_SHEET_BORDER
+
+    mesh, rig, deformer = rigged("head")
+    assert all(rig["facedeftables"][str(f)]["interval_border"] == BROW_SHEET_BORDER
+               for f in BROW_RAISES)
+    values = np.zeros((1, 69))
+    values[0, list(BROW_RAISES)] = [356, 410, 321, 392, 321, 249]
+    moved = deformer.deform(values)[0].astype(float)
+    edges = np.concatenate([mesh.faces[:, [0, 1]], mesh.faces[:, [1, 2]], mesh.faces[:, [2, 0]]])
+    shift = np.linalg.norm(moved - mesh.vertices, axis=1)
+    edges = edges[(shift[edges[:, 0]] > 0) | (shift[edges[:, 1]] > 0)]
+    rest = np.linalg.norm(np.subtract(*mesh.vertices[edges.T]), axis=1)
+    now = np.linalg.norm(np.subtract(*moved[edges.T]), axis=1)
+    assert (now / rest).min() > 0.5, (now / rest).min()
+
+
 @pytest.mark.parametrize("fap", [6, 7, 12, 13])
 def test_an_inner_lip_corner_moved_alone_drags_its_outer_twin(fap):
     # MediaPipe's inner and outer lip corners (2.4 / 8.3, 2.5 / 8.4) are one edge apart: left

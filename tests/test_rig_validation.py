@@ -138,6 +138,12 @@ CASES = {
                                  'regions["2.2"].distances has'),
     "unknown FAPU of a table": (_set(("facedeftables", "4", "unit"), "XX"),
                                 'facedeftables["4"].unit must be one of ES, IRISD'),
+    "interval border zero": (_set(("facedeftables", "31", "interval_border"), 0),
+                             'facedeftables["31"].interval_border must be a finite number > 0, '
+                             "got 0"),
+    "interval above without its border": (_delete(("facedeftables", "31", "interval_border")),
+                                          'facedeftables["31"].motion_above and interval_border '
+                                          "must come together"),
     "FAP key out of range": (_set(("facedeftables", "99"), {"unit": "MNS", "vertices": [],
                                                             "motion": []}),
                              'facedeftables: key "99" must be a FAP number 3..68'),

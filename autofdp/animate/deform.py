@@ -55,6 +55,7 @@ a per-vertex term that is exactly zero, see :func:`rotate_delta`).
 from __future__ import annotations
 
 import logging
+import math
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
 from functools import cache
@@ -243,8 +244,9 @@ def fapu_scale(fapu: Mapping[str, float], unit: str, where: str) -> float:
 
 
 def translation_matrices(rig: Mapping, n_vertices: int, neutral: np.ndarray | None = None
-                         ) -> tuple[scipy.sparse.csr_matrix, scipy.sparse.csr_matrix]:
-    """The FaceDefTables as sparse matrices: their first interval, and what the second adds.
+                         ) -> tuple[scipy.sparse.csr_matrix, scipy.sparse.csr_matrix,
+                                    scipy.sparse.csr_matrix, np.ndarray]:
+    """The FaceDefTables as sparse matrices: their first interval, and what the others add.
 
     Parameters
     ----------
@@ -257,16 +259,21 @@ def translation_matrices(rig: Mapping, n_vertices: int, neutral: np.ndarray | No
 
     Returns
     -------
-    matrix, below_zero : csr_matrix, (3n, 69) float32
+    matrix, below_zero, above : csr_matrix, (3n, 69) float32
         Row ``3 i + c`` (vertex i, coordinate c), column = FAP number; ``matrix``'s entry is
         ``motion_ic * FAPU / 1024`` (mesh units per unit of FAP value), times the blend factor
         of :func:`autofdp.rig.facedeftable.blend_weights`; ``below_zero``'s the same of
-        ``motion_negative - motion`` for the tables that have a second interval (what a
-        negative value moves on top of ``motion``). Duplicates summed.
+        ``motion_negative - motion`` for the tables that have an interval below 0 (what a
+        negative value moves on top of ``motion``), ``above``'s of ``motion_above - motion``
+        for those with one above a positive border (what ``v - border`` moves on top).
+        Duplicates summed.
+    borders : (69,) float64
+        Each FAP's positive interval border (0 where it has none).
     """
     fapu = rig.get("fapu", {})
     tables = rig.get("facedeftables", {})
     checked = []
+    borders = np.zeros(N_COLUMNS)
     for key, table in tables.items():
         where = f"facedeftables[{key}]"
         fap = _fap_number(key, where)
@@ -285,9 +292,20 @@ def translation_matrices(rig: Mapping, n_vertices: int, neutral: np.ndarray | No
             if negative.shape != motion.shape:
                 raise RigError(f"{where}: motion_negative must be ({ids.size}, 3) like motion, "
                                f"got {negative.shape}")
+        above = None
+        if "motion_above" in table:
+            above = np.asarray(table["motion_above"], dtype=np.float64)
+            border = table.get("interval_border")
+            if above.shape != motion.shape:
+                raise RigError(f"{where}: motion_above must be ({ids.size}, 3) like motion, "
+                               f"got {above.shape}")
+            if type(border) not in (int, float) or not math.isfinite(border) or border <= 0:
+                raise RigError(f"{where}: interval_border must be a finite number > 0 with "
+                               f"motion_above, got {border!r}")
+            borders[fap] = float(border)
         _check_ids(ids, n_vertices, where)
         scale = fapu_scale(fapu, str(table.get("unit", "")), where)
-        checked.append((key, fap, ids, motion, negative, scale))
+        checked.append((key, fap, ids, motion, negative, above, scale))
     if rig.get("motion_model", 1) >= 2:  # the tables are the blended fields already
         blend = {key: np.ones(len(ids)) for key, _, ids, *_ in checked}
     else:
@@ -295,10 +313,13 @@ def translation_matrices(rig: Mapping, n_vertices: int, neutral: np.ndarray | No
         blend = blend_weights({key: tables[key] for key, *_ in checked}, fdp_vertex,
                               n_vertices, neutral)
     first = [(fap, ids, motion, scale * blend[key])
-             for key, fap, ids, motion, _, scale in checked]
-    second = [(fap, ids, negative - motion, scale * blend[key])
-              for key, fap, ids, motion, negative, scale in checked if negative is not None]
-    return _factor_matrix(first, n_vertices), _factor_matrix(second, n_vertices)
+             for key, fap, ids, motion, _, _, scale in checked]
+    below = [(fap, ids, negative - motion, scale * blend[key])
+             for key, fap, ids, motion, negative, _, scale in checked if negative is not None]
+    over = [(fap, ids, above - motion, scale * blend[key])
+            for key, fap, ids, motion, _, above, scale in checked if above is not None]
+    return (_factor_matrix(first, n_vertices), _factor_matrix(below, n_vertices),
+            _factor_matrix(over, n_vertices), borders)
 
 
 def _factor_matrix(entries: list, n_vertices: int) -> scipy.sparse.csr_matrix:
@@ -752,17 +773,22 @@ class Deformer:
         self.n = int(neutral.shape[0])
         self.block = int(block)
         self.neutral = np.ascontiguousarray(neutral, dtype=np.float32)
-        self.matrix, below = translation_matrices(rig, self.n, self.neutral)
+        self.matrix, below, above, borders = translation_matrices(rig, self.n, self.neutral)
         self.below_zero_faps = [int(j) for j in np.flatnonzero(np.diff(below.tocsc().indptr))]
         self.below_zero = below[:, self.below_zero_faps].tocsr()
+        self.above_faps = [int(j) for j in np.flatnonzero(np.diff(above.tocsc().indptr))]
+        self.above = above[:, self.above_faps].tocsr()
+        self.borders = borders[self.above_faps].astype(np.float32)
         moved = np.diff(self.matrix.tocsc().indptr) + np.diff(below.tocsc().indptr)
         self.translational = [int(j) for j in np.flatnonzero(moved)]
         self.joints = group_joints(read_rotations(rig, self.n))
         self._turned, self._linear, columns = linear_rotations(self.joints, self.neutral)
         # The product's columns: the FAP values, the blended rotations' terms, then the
-        # negative parts of the FAPs whose tables have a second interval.
+        # negative parts of the FAPs whose tables have an interval below 0 and the parts
+        # beyond the border of those with one above.
         parts = [self.matrix] + ([columns] if columns is not None else []) + \
-            ([self.below_zero] if self.below_zero_faps else [])
+            ([self.below_zero] if self.below_zero_faps else []) + \
+            ([self.above] if self.above_faps else [])
         product = parts[0] if len(parts) == 1 else scipy.sparse.hstack(parts).tocsr()
         self._tiles = build_tiles(product, self.neutral.reshape(-1))
         logger.debug(
@@ -830,31 +856,36 @@ class Deformer:
             raise ValueError(f"values must be ({N_COLUMNS},), got {values.shape}")
         return self.deform(values[None])[0]
 
-    def morph_targets(self, *, below_zero: bool = False) -> dict[int, np.ndarray]:
+    def morph_targets(self, *, below_zero: bool = False, above: bool = False
+                      ) -> dict[int, np.ndarray]:
         """Displacement of every vertex at value 1 of each translational FAP.
 
         Parameters
         ----------
         below_zero : bool
-            The tables' second interval instead: what a value of -1 moves on top of minus the
+            The tables' interval below 0 instead: what a value of -1 moves on top of minus the
             first (:func:`translation_matrices`), for the FAPs that have one.
+        above : bool
+            The intervals above a positive border instead: what each unit beyond the border
+            moves on top of the first, for the FAPs that have one (borders: ``self.borders``).
 
         Returns
         -------
         dict of int to (n, 3) float32
             FAP number -> displacement, mesh units per unit of FAP value (FAPU/1024 scaled).
-            Positions at values v: ``sum_f v_f T_f + sum_g min(v_g, 0) B_g`` (T the targets,
-            B the ``below_zero`` ones), before the rotations.
+            Positions at values v: ``sum_f v_f T_f + sum_g min(v_g, 0) B_g + sum_h max(v_h -
+            b_h, 0) A_h`` (T the targets, B the ``below_zero`` ones, A the ``above`` ones, b
+            their borders), before the rotations.
         """
         out = {}
-        if below_zero:
-            csc = self.below_zero.tocsc()
-            faps = self.below_zero_faps
+        if below_zero or above:
+            csc = (self.below_zero if below_zero else self.above).tocsc()
+            faps = self.below_zero_faps if below_zero else self.above_faps
         else:
             csc = self.matrix.tocsc()
             faps = [f for f in self.translational if csc.indptr[f + 1] > csc.indptr[f]]
         for k, fap in enumerate(faps):
-            c = k if below_zero else fap
+            c = k if below_zero or above else fap
             column = np.zeros(3 * self.n, dtype=np.float32)
             lo, hi = csc.indptr[c], csc.indptr[c + 1]
             column[csc.indices[lo:hi]] = csc.data[lo:hi]
@@ -898,10 +929,12 @@ class Deformer:
         b = values.shape[0]
         flat = out.reshape(b, 3 * self.n)
         rotation_end = N_COLUMNS + LINEAR_COLUMNS * len(self._linear)
-        width = rotation_end + len(self.below_zero_faps)
+        below_end = rotation_end + len(self.below_zero_faps)
+        width = below_end + len(self.above_faps)
         extended = np.empty((b, width + 1), dtype=np.float32)
         extended[:, :N_COLUMNS] = values
-        extended[:, rotation_end:width] = np.minimum(values[:, self.below_zero_faps], 0.0)
+        extended[:, rotation_end:below_end] = np.minimum(values[:, self.below_zero_faps], 0.0)
+        extended[:, below_end:width] = np.maximum(values[:, self.above_faps] - self.borders, 0.0)
         for j, joint in enumerate(self._linear):  # sin, 1 - cos and the powers of the angle
             rot = joint.rotations[0]
             angle = values[:, rot.fap] * rot.radians_per_unit

@@ -105,6 +105,12 @@ def build_morphs(deformer: Deformer, values: np.ndarray, to_file: np.ndarray) ->
         names.append(fap_label(fap) + "_negative")
         targets.append((delta * WEIGHT_UNIT)[to_file])
         columns.append(np.minimum(values[:, fap], 0.0) / WEIGHT_UNIT)
+    # An interval above a positive border: weighted by how far the value is beyond it.
+    borders = dict(zip(deformer.above_faps, deformer.borders.tolist(), strict=True))
+    for fap, delta in deformer.morph_targets(above=True).items():
+        names.append(fap_label(fap) + "_above")
+        targets.append((delta * WEIGHT_UNIT)[to_file])
+        columns.append(np.maximum(values[:, fap] - borders[fap], 0.0) / WEIGHT_UNIT)
     for joint in deformer.joints:
         if set(joint.faps) <= set(HEAD_FAPS):
             continue

@@ -503,6 +503,13 @@ class _Checker:
             if "motion_negative" in entry:
                 arrays["motion_negative"] = self.rows3(entry["motion_negative"],
                                                        f"{path}.motion_negative")
+            if ("motion_above" in entry) != ("interval_border" in entry):
+                self.fail(f"{path}.motion_above", "and interval_border must come together",
+                          entry.get("motion_above", entry.get("interval_border")))
+            if "motion_above" in entry:
+                self.number(entry["interval_border"], f"{path}.interval_border", low=0.0,
+                            low_open=True)
+                arrays["motion_above"] = self.rows3(entry["motion_above"], f"{path}.motion_above")
             self.same_length(path, arrays)
 
     def rotations(self, value: Any) -> None:

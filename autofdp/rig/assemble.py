@@ -174,6 +174,10 @@ def carry_attached_parts(tables: Mapping[int, facedeftable.FaceDefTable], rots: 
             negative = _followed(follow, table.vertices, table.motion_negative, n)
             take |= np.abs(negative).sum(axis=1) > 0
             table.motion_negative = np.concatenate([table.motion_negative, negative[take]])
+        if table.motion_above is not None:
+            above = _followed(follow, table.vertices, table.motion_above, n)
+            take |= np.abs(above).sum(axis=1) > 0
+            table.motion_above = np.concatenate([table.motion_above, above[take]])
         table.vertices = np.concatenate([table.vertices, parts[take]])
         table.motion = np.concatenate([table.motion, motion[take]])
     for key, entry in rots.items():
@@ -302,6 +306,9 @@ def table_entry(table: facedeftable.FaceDefTable) -> dict:
     }
     if table.motion_negative is not None:
         entry["motion_negative"] = (np.round(table.motion_negative, 6) + 0.0).tolist()
+    if table.motion_above is not None:
+        entry["interval_border"] = float(table.border)
+        entry["motion_above"] = (np.round(table.motion_above, 6) + 0.0).tolist()
     return entry
 
 
@@ -452,10 +459,59 @@ def make_tables(builder: RegionBuilder, rig: Mapping, regions: Mapping, rots: Ma
             sticky_lips(tables, barrier, builder.solver.rep)
     lowered_lip_slides(tables, builder.face_coords, builder.frame, builder.fapu)
     eyeball_tables(tables, rots, rig, builder.vertices)
+    brows_spread_above(tables, builder, rig)
     blink_draws_lower_lid(tables, rots, builder.frame, builder.fapu,
                           builder.labels == builder.skin, shut_eyes(rig))
     carry(tables, None)
     return tables
+
+
+#: The brows' raises (31-36), and the value (ENS0/1024) past which a raise drags the forehead
+#: skin to the hairline: the brow's own soft tissue takes a small raise, a larger one pulls the
+#: frontalis' whole sheet. Beyond it the raise's region reaches :data:`BROW_SHEET_UP` times its
+#: radius up. (Chosen on VREng's surprise on MakeHuman's head, where the region alone bunched
+#: the skin into one ridge, and ARKit's browInnerUp, which a lower border spreads past the
+#: artists' raise: README, "Motion".)
+BROW_RAISES, BROW_SHEET_BORDER, BROW_SHEET_UP = (31, 32, 33, 34, 35, 36), 200.0, 3.0
+
+
+def brows_spread_above(tables: dict, builder: RegionBuilder, rig: Mapping) -> None:
+    """The brows' raises get an interval above :data:`BROW_SHEET_BORDER` (in place).
+
+    Above the border each raise moves the forehead as its region grown
+    :data:`BROW_SHEET_UP` times its radius up would, blended over the raises as the tables are
+    (:func:`autofdp.rig.facedeftable.build_tables`): a large raise's fade spans the forehead
+    instead of bunching the skin where the brow's region ends.
+    """
+    raises = [fap for fap in BROW_RAISES if fap in tables]
+    fdps = {fap: tables[fap].fdp for fap in raises}
+    if not raises or not all(f in rig["fdp"] for f in fdps.values()):
+        return
+    regions = {fdp: builder.build(fdp, up=BROW_SHEET_UP) for fdp in fdps.values()}
+    exclude = set(facedeftable.translation_faps()) - set(raises)
+    wide = facedeftable.build_tables(regions, rig, exclude=exclude, normals=builder.normals)
+    for fap in raises:
+        if fap not in wide:
+            continue
+        table, sheet = tables[fap], wide[fap]
+        ids = np.concatenate([table.vertices, np.setdiff1d(sheet.vertices, table.vertices)])
+        motion = np.zeros((len(ids), 3))
+        motion[:len(table.vertices)] = table.motion
+        above = np.zeros((len(ids), 3))
+        above[_positions(ids, sheet.vertices)] = sheet.motion
+        negative = None
+        if table.motion_negative is not None:
+            negative = np.zeros((len(ids), 3))
+            negative[:len(table.vertices)] = table.motion_negative
+        tables[fap] = facedeftable.FaceDefTable(
+            fap=fap, unit=table.unit, fdp=table.fdp, vertices=ids, motion=motion,
+            motion_negative=negative, motion_above=above, border=BROW_SHEET_BORDER)
+
+
+def _positions(ids: np.ndarray, wanted: np.ndarray) -> np.ndarray:
+    """Index in ``ids`` of each of ``wanted`` (all present, ``ids`` without repeats)."""
+    order = np.argsort(ids)
+    return order[np.searchsorted(ids, wanted, sorter=order)]
 
 
 #: The lower lip's FAPs (raise_b_*: up is positive), whose negative values lower the lip.

@@ -47,6 +47,13 @@ class FaceDefTable:
         The motion factors for negative values, where they differ (MPEG-4's FaceDefTable with
         one interval border, at 0): a value v < 0 moves by ``v * FAPU / 1024`` times these. A
         lowered lower lip slides down round the teeth, a raised one does not; None: ``motion``.
+    motion_above : (k, 3) float64 or None
+        The motion factors above a positive interval border ``border``: a value v > border
+        moves by ``border`` times ``motion`` plus ``v - border`` times these (FAP units; a
+        brow raised past what its own tissue takes drags the forehead to the hairline). None:
+        ``motion`` for every positive value.
+    border : float
+        That interval border, in FAP units (> 0 with ``motion_above``).
     """
 
     fap: int
@@ -55,6 +62,8 @@ class FaceDefTable:
     vertices: np.ndarray
     motion: np.ndarray
     motion_negative: np.ndarray | None = None
+    motion_above: np.ndarray | None = None
+    border: float = 0.0
 
 
 @cache

@@ -633,7 +633,8 @@ class RegionBuilder:
             self._margin_fades[key] = smoothstep(np.nan_to_num(d, posinf=fade) / fade)
         return self._margin_fades[key]
 
-    def build(self, fdp_id: str, radius: float | None = None) -> Region:
+    def build(self, fdp_id: str, radius: float | None = None, *, up: float | None = None
+              ) -> Region:
         """Grow one FDP's region.
 
         Parameters
@@ -642,6 +643,8 @@ class RegionBuilder:
             Feature point id, labelled in the rig.
         radius : float, optional
             Geodesic radius, mesh units; default :func:`default_radius`.
+        up : float, optional
+            The reach straight up, as a multiple of the radius; default :func:`reach_factors`'.
 
         Returns
         -------
@@ -652,7 +655,8 @@ class RegionBuilder:
             radius = default_radius(fdp_id, self.fapu)
         if not radius > 0:
             raise ValueError(f"radius must be positive, got {radius} for {fdp_id}")
-        up, down = reach_factors(fdp_id) if has_default_radius(fdp_id) else (1.0, 1.0)
+        table_up, down = reach_factors(fdp_id) if has_default_radius(fdp_id) else (1.0, 1.0)
+        up = table_up if up is None else float(up)
         reach = radius * max(1.0, up, down)
         # An FDP snapped to a part off the skin drags the skin under it too (see skin_vertex).
         dist = self.cut_solver.distance(np.unique([vertex, self.skin_vertex(fdp_id)]),
