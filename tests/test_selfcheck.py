@@ -523,3 +523,58 @@ def test_a_face_hidden_from_its_front_is_doubted():
     doubts = check_labelling(rig, front_depths=depths)
     assert [d.code for d in doubts] == ["front"], doubts
     assert set(doubts[0].fdps) == set(depths)
+
+
+def _crown(vertices, faces, rig) -> np.ndarray:
+    from autofdp.label.labeller import crown_heights
+    from autofdp.render.raycast import SurfaceCaster
+
+    frame = FaceFrame.from_dict(rig["frame"])
+    return crown_heights(SurfaceCaster(vertices, faces), selfcheck.face_points(rig),
+                         frame.origin, frame.axes, float(rig["fapu"]["ES0"]))
+
+
+def _pyramid(apex: np.ndarray, base: float, half: float, start: int):
+    """A four-sided pyramid (face frame, ES0) standing on y = ``base`` up to ``apex``: its
+    vertices and triangles (indices from ``start``)."""
+    x, _, z = apex
+    corners = [[x - half, base, z - half], [x + half, base, z - half],
+               [x + half, base, z + half], [x - half, base, z + half]]
+    v = np.array([*corners, apex], float)
+    f = np.array([[0, 1, 4], [1, 2, 4], [2, 3, 4], [3, 0, 4], [0, 2, 1], [0, 3, 2]]) + start
+    return v, f
+
+
+@needs_shared
+def test_ears_on_the_cheeks_of_a_head_whose_ears_stand_on_top_are_doubted():
+    """ICT's head seen from above is a dome (its top falls from the face's plane outward:
+    no rise, its ears where the side search put them: no doubt). With two ears standing on
+    its top, 1 ES0 out from the plane (as Panda3D's low-poly walking panda's do: its ears on
+    top, the side search's ear points on its cheeks, exit 0 and no doubt before this check:
+    the panda's mesh is in panda3d's 53 MB wheel, not installed for the tests), the same ear
+    points are on the side of the head below the ears: an ``ears`` doubt naming them all."""
+    mesh, rig = labelled("ict")
+    faces = np.asarray(mesh.surface.faces)
+    crown = _crown(mesh.vertices, faces, rig)
+    assert all(rise < 0.05 for rise, _, _ in selfcheck.ears_on_top(crown).values())
+    assert check_labelling(rig, crown=crown) == []
+
+    p = selfcheck.face_points(rig)
+    frame = FaceFrame.from_dict(rig["frame"])
+    es0 = float(rig["fapu"]["ES0"])
+    # The top of the head on the plane at the ears' depth, where they stand.
+    depth = p["3.7"][2] - 1.2
+    top = float(np.nanmax(crown[np.argmin(np.abs(selfcheck.CROWN_XS))]))
+    vertices, all_faces = [mesh.vertices], [faces]
+    n = len(mesh.vertices)
+    for side in (1.0, -1.0):
+        v, f = _pyramid(np.array([side * 1.0, top + 0.8, depth]), top - 0.6, 0.3, n)
+        vertices.append(frame.origin + es0 * v @ frame.axes)
+        all_faces.append(f)
+        n += len(v)
+    crown = _crown(np.vstack(vertices), np.vstack(all_faces), rig)
+    rises = selfcheck.ears_on_top(crown)
+    assert all(rise > 2 * selfcheck.CROWN_EAR_RISE for rise, _, _ in rises.values()), rises
+    doubts = check_labelling(rig, crown=crown)
+    assert [d.code for d in doubts] == ["ears"], doubts
+    assert set(doubts[0].fdps) == {i for i in selfcheck.EAR_POINTS if i in rig["fdp"]}

@@ -58,6 +58,10 @@ from autofdp.label.orient import MIN_FACE_SCORE, choose_orientation, find_face_b
 from autofdp.label.refine import cast_in_face_frame, refine_on_geometry
 from autofdp.label.scene import LabelScene
 from autofdp.label.selfcheck import (
+    CROWN_AHEAD,
+    CROWN_REACH,
+    CROWN_STEP,
+    CROWN_XS,
     JAW_CORNERS,
     JAW_WIDENING_REACH,
     JAW_WIDENING_STEP,
@@ -221,7 +225,8 @@ def label_mesh(mesh: FaceMesh, options: LabelOptions | None = None) -> dict:
 def _label_from_geometry(mesh: FaceMesh, detector: LandmarkDetector, options: LabelOptions,
                          stage: _Stage, openness: np.ndarray | None = None) -> dict | None:
     """The first labelling without doubt from hints the shape gives
-    (:mod:`autofdp.label.geometry_hints`), or None when there is none; ``openness`` the
+    (:mod:`autofdp.label.geometry_hints`), else the first doubted on its ears alone
+    (:func:`autofdp.label.selfcheck.ears_on_top`), or None when there is none; ``openness`` the
     mesh's :func:`autofdp.render.shading.ambient_occlusion` when already cast."""
     from dataclasses import replace
 
@@ -232,6 +237,7 @@ def _label_from_geometry(mesh: FaceMesh, detector: LandmarkDetector, options: La
     candidates = shape_hint_sets(mesh.vertices, surface.faces,
                                  vertex_normals(mesh.vertices, surface.faces), openness, caster)
     stage("geometry_hints", f"{len(candidates)} sets of five points found from the shape")
+    ears_only = None  # the first set doubted on its ears alone
     for k, found in enumerate(candidates):
         try:
             rig = _label_with_hints(mesh, detector, replace(
@@ -251,13 +257,19 @@ def _label_from_geometry(mesh: FaceMesh, detector: LandmarkDetector, options: La
         doubts = rig["labelling"]["doubts"]
         stage("geometry_hints", f"shape's points {k + 1}: {len(doubts)} doubts" + "".join(
             f"; {d['message']}" for d in doubts))
-        if not doubts:
-            rig["labelling"]["notes"].append(
-                "the detector did not label the face: labelled from five points the shape "
+        note = ("the detector did not label the face: labelled from five points the shape "
                 "gives (the plane of symmetry, the eye sockets, the mouth, the nose tip); "
                 "check them in `autofdp review`")
+        if not doubts:
+            rig["labelling"]["notes"].append(note)
             return rig
-    return None
+        if ears_only is None and all(d["code"] == "ears" for d in doubts):
+            # The face is a face (no doubt on its landmarks); only the ears, which the side
+            # search put on the cheeks of a head whose ears stand on its top, are doubted.
+            # Kept if no set is free of doubt: the rig is written, doubted (exit 4).
+            rig["labelling"]["notes"].append(note)
+            ears_only = rig
+    return ears_only
 
 
 def _lips_traced(rig: dict) -> bool:
@@ -387,9 +399,36 @@ def self_check(scene: LabelScene, rig: dict, spread: dict[str, float]) -> list[D
     widths = jaw_widths(scene.caster, points, origin, axes, es0)
     looked = {i: points[i] for i in landmark_points(rig) if i in points}
     front = front_depths(scene.caster, looked, origin, axes, es0)
+    crown = crown_heights(scene.caster, points, origin, axes, es0)
     return check_labelling(rig, spread={i: s / es0 for i, s in spread.items()},
                            asymmetry=asymmetry, chin_profile=profile, jaw_widths=widths,
-                           front_depths=front)
+                           front_depths=front, crown=crown)
+
+
+def crown_heights(caster: SurfaceCaster, points: dict[str, np.ndarray], origin: np.ndarray,
+                  axes: np.ndarray, es0: float) -> np.ndarray | None:
+    """The head's top seen from above (:func:`autofdp.label.selfcheck.ears_on_top`).
+
+    Parameters are as :func:`chin_profile`'s (``points`` face frame in ES0).
+
+    Returns
+    -------
+    (len(CROWN_XS), k) float or None
+        y (ES0, face frame) where rays cast down along -y from 6 ES0 above the pupils met the
+        head, rows across x (:data:`~autofdp.label.selfcheck.CROWN_XS`), columns every
+        :data:`~autofdp.label.selfcheck.CROWN_STEP` along z from ``CROWN_REACH`` behind the
+        outer eye corners' depth to ``CROWN_AHEAD`` in front; nan where a ray missed. None
+        without the outer eye corners 3.7 and 3.12.
+    """
+    if not {"3.7", "3.12"} <= set(points):
+        return None
+    corners = 0.5 * (points["3.7"][2] + points["3.12"][2])
+    zs = corners + np.arange(-CROWN_REACH, CROWN_AHEAD + 1e-9, CROWN_STEP)
+    xx, zz = np.meshgrid(CROWN_XS, zs, indexing="ij")
+    above = 6.0
+    starts = np.stack([xx.ravel(), np.full(xx.size, above), zz.ravel()], axis=1)
+    hits = caster.cast(origin + es0 * starts @ axes, np.tile(-axes[1], (xx.size, 1)))
+    return np.where(hits.hit, above - hits.distance / es0, np.nan).reshape(xx.shape)
 
 
 def front_depths(caster: SurfaceCaster, points: dict[str, np.ndarray], origin: np.ndarray,

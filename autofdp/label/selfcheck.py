@@ -270,6 +270,34 @@ FRONT_TOLERANCE, FRONT_SEEN_SHARE = 0.05, 0.5
 #: The ear points that :func:`_check_ears` looks at.
 EAR_POINTS = tuple(f"10.{k}" for k in range(1, 11))
 
+#: The head's top seen from above: rays cast down along the face's -y every
+#: :data:`CROWN_STEP` ES0, across x in :data:`CROWN_XS` and along z from
+#: :data:`CROWN_REACH` behind the outer eye corners' depth to :data:`CROWN_AHEAD` in front.
+CROWN_STEP, CROWN_REACH, CROWN_AHEAD = 0.05, 2.6, 0.6
+CROWN_XS = np.round(np.arange(-2.5, 2.5 + 1e-9, CROWN_STEP), 6)
+
+#: An ear that stands on the top of the head (an animal's): seen from above, on one side of
+#: the face's plane (more than :data:`CROWN_OFF_MIDLINE` ES0 from it), the head's top rises
+#: more than :data:`CROWN_EAR_RISE` ES0 above the lowest top between it and the plane at the
+#: same depth. When every ear point on that side is more than :data:`CROWN_EAR_BELOW` ES0
+#: under that rise's top, they are not on the ear: the side search (``head_points``) put them
+#: on the side of the head, on its cheek. ICT, Lee Perry-Smith, MakeHuman, the bundled face,
+#: assimp's mannequin (each head's top a dome, falling from the plane outward at every depth,
+#: plainly and with ``--auto-orient``): 0.00; Suzanne, the goat and the MediaPipe faces have no
+#: skull more than :data:`CROWN_SKULL` above the pupils (not measured; the goat and MediaPipe
+#: have no ear points). Panda3D's low-poly walking panda (``models/panda-model.egg.pz``), its
+#: ears on top of its head 1.0 ES0 out from the plane: 0.48 / 0.50, its ear points on its
+#: cheeks (at most 0.48 ES0 above the pupils) 1.9 under the ears' tops (exit 0 and no doubt
+#: before this check). OpenArena's merman, its fins standing up beside its crown: 1.15 / 1.26
+#: (no ear points placed: no doubt). 0.25 sits halfway between.
+CROWN_OFF_MIDLINE, CROWN_EAR_RISE, CROWN_EAR_BELOW = 0.5, 0.25, 1.0
+
+#: Where the top on the face's plane is the skull's: more than this many ES0 above the pupils.
+#: Between neighbouring rays down, a step up or down of more than :data:`CROWN_JUMP` ES0 is
+#: off the head's top (past the skull's side down onto the shoulders, an ear sticking out
+#: beyond it): the top is followed out from the plane to there.
+CROWN_SKULL, CROWN_JUMP = 1.0, 0.3
+
 
 def check_labelling(
     rig: Mapping,
@@ -279,6 +307,7 @@ def check_labelling(
     chin_profile: np.ndarray | None = None,
     jaw_widths: Mapping[str, np.ndarray] | None = None,
     front_depths: Mapping[str, float] | None = None,
+    crown: np.ndarray | None = None,
 ) -> list[Doubt]:
     """Every doubt about a labelled rig (empty when none).
 
@@ -303,6 +332,11 @@ def check_labelling(
         Per landmark point, the depth (z, ES0) where a ray cast along -z from in front of the
         face through its x and y first met the surface (-inf where it missed):
         :func:`front_hidden`.
+    crown : (len(CROWN_XS), k) float, optional
+        The head's top seen from above (:data:`CROWN_STEP`): y (ES0, face frame) where rays
+        cast down met the head, rows across x (:data:`CROWN_XS`), columns along z from
+        :data:`CROWN_REACH` behind the outer eye corners' depth forward; nan where a ray
+        missed: :func:`ears_on_top`.
     """
     points = face_points(rig)
     ids = set(landmark_points(rig))
@@ -327,6 +361,10 @@ def check_labelling(
             doubts.append(doubt)
     if front_depths:
         doubt = _check_front(points, front_depths, ids)
+        if doubt is not None:
+            doubts.append(doubt)
+    if crown is not None:
+        doubt = _check_ears_on_top(points, crown)
         if doubt is not None:
             doubts.append(doubt)
     if asymmetry is not None and asymmetry > HEAD_ASYMMETRY_LIMIT:
@@ -472,6 +510,53 @@ def _check_ears(rig: Mapping, p: Mapping[str, np.ndarray], ids: set[str]) -> Dou
     worst = max(off, key=off.get)
     return Doubt("ears", f"ear points lie beyond the head (worst {worst} {off[worst]:.2f} ES0 "
                  f"from the nearer pupil > {EAR_REACH_LIMIT}): " + " ".join(fdps), fdps)
+
+
+def ears_on_top(crown: np.ndarray) -> dict[float, tuple[float, float, float]]:
+    """Per side (+1 the face's left, -1 its right), how far the head's top seen from above
+    (``crown`` as :func:`check_labelling`'s) rises, at its highest off the face's plane (more
+    than :data:`CROWN_OFF_MIDLINE` ES0 from it), above the lowest top between it and the plane
+    at the same depth: ``(rise, x, y)``, ES0, with where it is and how high its top is (a
+    dome, falling from the plane outward: 0). Only at depths where the top on the plane is
+    the skull's (more than :data:`CROWN_SKULL` ES0 above the pupils: behind a head cut open
+    at its back, or a mask, the rays fall inside); a gap (rays that missed) or a jump
+    (:data:`CROWN_JUMP`) ends a side."""
+    crown = np.asarray(crown, float)
+    middle = int(np.argmin(np.abs(CROWN_XS)))
+    skull = np.nan_to_num(crown[middle], nan=-np.inf) > CROWN_SKULL
+    out = {}
+    for side in (1.0, -1.0):
+        rows = np.arange(middle, len(CROWN_XS)) if side > 0 else np.arange(middle, -1, -1)
+        h = crown[rows][:, skull]
+        # Connected to the plane's top: rows out to the first miss or jump at each depth.
+        step = np.abs(np.diff(h, axis=0, prepend=h[:1]))
+        reached = np.cumprod(np.isfinite(h) & (np.nan_to_num(step, nan=np.inf) <= CROWN_JUMP),
+                             axis=0).astype(bool)
+        low = np.minimum.accumulate(np.where(reached, h, np.inf), axis=0)
+        off = (side * CROWN_XS[rows] > CROWN_OFF_MIDLINE)[:, None]
+        rise = np.where(reached & off, h - low, -np.inf)
+        if not np.isfinite(rise).any():
+            continue
+        i, j = np.unravel_index(int(np.argmax(rise)), rise.shape)
+        out[side] = (float(rise[i, j]), float(CROWN_XS[rows[i]]), float(h[i, j]))
+    return out
+
+
+def _check_ears_on_top(p: Mapping[str, np.ndarray], crown: np.ndarray) -> Doubt | None:
+    off, worst = [], ""
+    for side, (rise, x, top) in ears_on_top(crown).items():
+        ids = [i for i in (EAR_POINTS[0::2] if side > 0 else EAR_POINTS[1::2]) if i in p]
+        if rise <= CROWN_EAR_RISE or not ids:
+            continue
+        if all(p[i][1] < top - CROWN_EAR_BELOW for i in ids):
+            off += ids
+            worst = worst or (f"{rise:.2f} ES0 at x {x:+.2f} to {top:.2f} above the pupils, "
+                              f"the ear points at most {max(p[i][1] for i in ids):.2f}")
+    if not off:
+        return None
+    fdps = tuple(sorted(off, key=_sort_key))
+    return Doubt("ears", f"the ears stand on the top of the head (rising {worst}; > "
+                 f"{CROWN_EAR_RISE}): the ear points are on its cheeks: " + " ".join(fdps), fdps)
 
 
 def skull_from_eyes(p: Mapping[str, np.ndarray]) -> dict[str, float]:
