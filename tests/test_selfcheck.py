@@ -578,3 +578,45 @@ def test_ears_on_the_cheeks_of_a_head_whose_ears_stand_on_top_are_doubted():
     doubts = check_labelling(rig, crown=crown)
     assert [d.code for d in doubts] == ["ears"], doubts
     assert set(doubts[0].fdps) == {i for i in selfcheck.EAR_POINTS if i in rig["fdp"]}
+
+
+@needs_shared
+def test_ear_points_go_onto_ears_that_stand_on_the_head_s_top(tmp_path):
+    """An animal's ears stand on its head's top, above where the side search looks (Panda3D's
+    walking panda: its ear points were on its cheeks, doubted since the check above). The
+    labeller now puts each side's points on such an ear: here ICT's head with two pyramids
+    on its top, the top of each ear at its apex, the rest on the pyramid, and no doubt."""
+    from autofdp.io.mesh import load_mesh
+    from autofdp.label.labeller import label_mesh
+
+    mesh, rig = labelled("ict")
+    faces = np.asarray(mesh.surface.faces)
+    crown = _crown(mesh.vertices, faces, rig)
+    p = selfcheck.face_points(rig)
+    frame = FaceFrame.from_dict(rig["frame"])
+    es0 = float(rig["fapu"]["ES0"])
+    # Short ears (as the panda's: tips 2.3 ES0 above the pupils; taller ones are beyond the
+    # head for the ears check, 2.7 ES0 from the nearer pupil).
+    depth = p["3.7"][2] - 1.0
+    top = float(np.nanmax(crown[np.argmin(np.abs(selfcheck.CROWN_XS))]))
+    vertices, all_faces, apexes = [mesh.vertices], [faces], {}
+    n = len(mesh.vertices)
+    for side, tip in ((1.0, "10.1"), (-1.0, "10.2")):
+        apex = np.array([side * 0.8, top + 0.3, depth])
+        v, f = _pyramid(apex, top - 0.6, 0.25, n)
+        vertices.append(frame.origin + es0 * v @ frame.axes)
+        all_faces.append(f)
+        apexes[tip] = apex
+        n += len(v)
+    path = tmp_path / "eared.obj"
+    with path.open("w") as out:
+        out.writelines("v %.7g %.7g %.7g\n" % tuple(v) for v in np.vstack(vertices))
+        out.writelines("f %d %d %d\n" % tuple(f + 1) for f in np.vstack(all_faces))
+    eared = label_mesh(load_mesh(path))
+    assert [d["code"] for d in eared["labelling"]["doubts"]] == []
+    q = selfcheck.face_points(eared)
+    for tip, apex in apexes.items():
+        assert np.linalg.norm(q[tip] - apex) < 0.15, (tip, q[tip], apex)
+        ear = [i for i in selfcheck.EAR_POINTS[0 if tip == "10.1" else 1::2] if i in q]
+        assert all(q[i][1] > top - 0.7 and abs(q[i][0] - apex[0]) < 0.4 for i in ear), \
+            {i: q[i] for i in ear}

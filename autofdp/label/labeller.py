@@ -59,9 +59,12 @@ from autofdp.label.refine import cast_in_face_frame, refine_on_geometry
 from autofdp.label.scene import LabelScene
 from autofdp.label.selfcheck import (
     CROWN_AHEAD,
+    CROWN_EAR_BELOW,
+    CROWN_EAR_RISE,
     CROWN_REACH,
     CROWN_STEP,
     CROWN_XS,
+    EAR_POINTS,
     JAW_CORNERS,
     JAW_WIDENING_REACH,
     JAW_WIDENING_STEP,
@@ -71,6 +74,7 @@ from autofdp.label.selfcheck import (
     PROFILE_STEP,
     Doubt,
     check_labelling,
+    ears_on_top,
     face_points,
     face_samples,
     head_asymmetry,
@@ -364,6 +368,10 @@ def _label_from_camera(
     stage("fdp", f"{len(estimates)} feature points labelled, {len(missing)} missing")
     rig = assemble_rig(scene, estimates, missing, symmetry.axes, consensus.views.max(initial=0),
                        options.timings)
+    if _onto_ears_on_top(scene, rig, estimates):
+        stage("fdp", "the ears stand on the head's top: their points placed on them")
+        rig = assemble_rig(scene, estimates, missing, symmetry.axes,
+                           consensus.views.max(initial=0), options.timings)
     to_mesh = scene.rotation.T
     rig["labelling"]["frontal_camera"] = {
         "eye": (to_mesh @ camera.eye).tolist(),
@@ -405,6 +413,68 @@ def self_check(scene: LabelScene, rig: dict, spread: dict[str, float]) -> list[D
                            front_depths=front, crown=crown)
 
 
+#: Confidence of ear points placed on ears that stand on the head's top (amber: by shape).
+TOP_EAR_CONFIDENCE = 0.5
+
+
+def _onto_ears_on_top(scene: LabelScene, rig: dict, estimates: dict[str, FdpEstimate]) -> bool:
+    """Move the ear points onto ears that stand on the head's top (in place); whether it did.
+
+    An animal's ears stand on its head's top (:func:`autofdp.label.selfcheck.ears_on_top`),
+    above the window the side search looks in, which then takes the cheeks. Where an ear
+    rises there and every ear point of its side is far below it (what the ``ears`` doubt
+    finds), the side's points go onto that ear: its tip is the top (10.1/10.2), its back at
+    half height the back (10.3/10.4), its base in front the upper contact with the head
+    (10.9/10.10), its base behind the lower one (10.7/10.8) and its base outside the lobe's
+    bottom (10.5/10.6), each the nearest surface point.
+    """
+    frame = FaceFrame.from_dict(rig["frame"])
+    es0 = float(rig["fapu"]["ES0"])
+    axes = frame.axes @ scene.rotation.T
+    origin = scene.rotation @ frame.origin
+    points = face_points(rig)
+    crown = crown_heights(scene.caster, points, origin, axes, es0)
+    if crown is None:
+        return False
+    depths = _crown_depths(points)
+    moved = False
+    for side, (rise, x, top) in ears_on_top(crown).items():
+        ids = [i for i in (EAR_POINTS[0::2] if side > 0 else EAR_POINTS[1::2]) if i in points]
+        if rise <= CROWN_EAR_RISE or not ids or \
+                any(points[i][1] >= top - CROWN_EAR_BELOW for i in ids):
+            continue
+        row = crown[int(np.argmin(np.abs(CROWN_XS - x)))]
+        tip = int(np.nanargmin(np.abs(row - top)))
+        base = top - rise
+        # The ear's own columns: those about the tip standing above half its rise.
+        tall = np.nan_to_num(row, nan=-np.inf) > base + 0.5 * rise
+        front = back = tip
+        while front + 1 < len(row) and tall[front + 1]:
+            front += 1
+        while back > 0 and tall[back - 1]:
+            back -= 1
+        z_tip, z_front, z_back = depths[tip], depths[front], depths[back]
+        wanted = {1: (x, top, z_tip), 3: (x, 0.5 * (top + base), z_back),
+                  9: (x, base, z_front), 7: (x, base, z_back),
+                  5: (x + side * 0.5 * (z_front - z_back + CROWN_STEP), base, z_tip)}
+        for k, face_xyz in wanted.items():
+            fdp = f"10.{k if side > 0 else k + 1}"
+            if fdp not in estimates:
+                continue
+            on, _, _ = scene.caster.closest((origin + es0 * np.asarray(face_xyz) @ axes)[None])
+            estimates[fdp].point = on[0]
+            estimates[fdp].method = "shape: ear on the head's top"
+            estimates[fdp].confidence = TOP_EAR_CONFIDENCE
+            moved = True
+    return moved
+
+
+def _crown_depths(points: dict[str, np.ndarray]) -> np.ndarray:
+    """z (ES0, face frame) of :func:`crown_heights`' columns."""
+    corners = 0.5 * (points["3.7"][2] + points["3.12"][2])
+    return corners + np.arange(-CROWN_REACH, CROWN_AHEAD + 1e-9, CROWN_STEP)
+
+
 def crown_heights(caster: SurfaceCaster, points: dict[str, np.ndarray], origin: np.ndarray,
                   axes: np.ndarray, es0: float) -> np.ndarray | None:
     """The head's top seen from above (:func:`autofdp.label.selfcheck.ears_on_top`).
@@ -422,8 +492,7 @@ def crown_heights(caster: SurfaceCaster, points: dict[str, np.ndarray], origin: 
     """
     if not {"3.7", "3.12"} <= set(points):
         return None
-    corners = 0.5 * (points["3.7"][2] + points["3.12"][2])
-    zs = corners + np.arange(-CROWN_REACH, CROWN_AHEAD + 1e-9, CROWN_STEP)
+    zs = _crown_depths(points)
     xx, zz = np.meshgrid(CROWN_XS, zs, indexing="ij")
     above = 6.0
     starts = np.stack([xx.ravel(), np.full(xx.size, above), zz.ravel()], axis=1)
@@ -620,6 +689,9 @@ def _label_from_template(
     stage("fdp", f"{len(estimates)} feature points placed from the template, "
                  f"{len(missing)} missing")
     rig = assemble_rig(scene, estimates, missing, symmetry.axes, 0, options.timings)
+    if _onto_ears_on_top(scene, rig, estimates):
+        stage("fdp", "the ears stand on the head's top: their points placed on them")
+        rig = assemble_rig(scene, estimates, missing, symmetry.axes, 0, options.timings)
     spread = {i: e.spread for i, e in estimates.items()}
     rig["labelling"]["doubts"] = [d.as_dict() for d in self_check(scene, rig, spread)]
     stage("selfcheck", f"self-check: {len(rig['labelling']['doubts'])} doubts")
