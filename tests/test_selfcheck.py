@@ -610,8 +610,8 @@ def test_ear_points_go_onto_ears_that_stand_on_the_head_s_top(tmp_path):
         n += len(v)
     path = tmp_path / "eared.obj"
     with path.open("w") as out:
-        out.writelines("v %.7g %.7g %.7g\n" % tuple(v) for v in np.vstack(vertices))
-        out.writelines("f %d %d %d\n" % tuple(f + 1) for f in np.vstack(all_faces))
+        out.writelines(f"v {x:.7g} {y:.7g} {z:.7g}\n" for x, y, z in np.vstack(vertices))
+        out.writelines(f"f {a} {b} {c}\n" for a, b, c in np.vstack(all_faces) + 1)
     eared = label_mesh(load_mesh(path))
     assert [d["code"] for d in eared["labelling"]["doubts"]] == []
     q = selfcheck.face_points(eared)
