@@ -133,3 +133,22 @@ def test_a_moved_mesh_renders_like_the_original():
     # Identical but for rounding at a few edge pixels.
     assert (difference > 8).mean() < 0.002, (difference > 8).mean()
 
+
+
+def test_the_overview_panels_hold_every_feature_point():
+    # The panels frame the head's box (1.6 ES0 above the pupils); an animal's ear tips stand
+    # above it (Panda3D's walking panda: 2.3 ES0) and were drawn off the picture's top.
+    from conftest import labelled
+
+    from autofdp.fapu import FaceFrame
+    from autofdp.render.overview import panel_cameras
+
+    mesh, rig = labelled("fixture")
+    frame = FaceFrame.from_dict(rig["frame"])
+    es0 = float(rig["fapu"]["ES0"])
+    points = np.array([v["position"] for v in rig["fdp"].values()], float)
+    tip = frame.origin + es0 * np.array([0.8, 2.6, -0.5]) @ frame.axes
+    points = np.vstack([points, tip])
+    for camera in panel_cameras(mesh.vertices, frame, es0, 400, points):
+        xy, _ = camera.project(points)
+        assert ((xy >= 0) & (xy < 400)).all(), xy[~((xy >= 0) & (xy < 400)).all(axis=1)]

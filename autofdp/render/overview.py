@@ -30,7 +30,8 @@ def confidence_colour(confidence: float) -> tuple[int, int, int]:
 
 
 def panel_cameras(
-    vertices: np.ndarray, frame: FaceFrame, es0: float, size: int
+    vertices: np.ndarray, frame: FaceFrame, es0: float, size: int,
+    points: np.ndarray | None = None,
 ) -> list[Camera]:
     """Right profile, front and left profile cameras around the face.
 
@@ -43,9 +44,14 @@ def panel_cameras(
         Eye separation, mesh units (frames the head: about 4 ES0 wide).
     size : int
         Square panel size, pixels.
+    points : (k, 3) float, optional
+        Feature points the panels must hold too, mesh coordinates (an animal's ear tips stand
+        above the head's box).
     """
     x, y, z = frame.axes
     pts = vertices[head_mask(vertices, frame, es0)]
+    if points is not None and len(points):
+        pts = np.vstack([pts, np.asarray(points, float)])
     return [framing_camera(pts, direction, y, size, size, margin=1.08)
             for direction in (x, -z, -x)]
 
@@ -63,7 +69,8 @@ def draw_overview(
     doubted = {fdp for doubt in doubts for fdp in doubt["fdps"]}
     panels = []
     with Renderer(mesh, size, size) as renderer:
-        for camera in panel_cameras(mesh.vertices[np.unique(mesh.faces)], frame, es0, size):
+        for camera in panel_cameras(mesh.vertices[np.unique(mesh.faces)], frame, es0, size,
+                                    positions):
             image = np.ascontiguousarray(renderer.draw(None, camera))
             xy, _ = camera.project(positions)
             seen = caster.visible(camera, positions, tolerance=0.03 * es0)
