@@ -59,12 +59,9 @@ from autofdp.label.refine import cast_in_face_frame, refine_on_geometry
 from autofdp.label.scene import LabelScene
 from autofdp.label.selfcheck import (
     CROWN_AHEAD,
-    CROWN_EAR_BELOW,
-    CROWN_EAR_RISE,
     CROWN_REACH,
     CROWN_STEP,
     CROWN_XS,
-    EAR_POINTS,
     JAW_CORNERS,
     JAW_WIDENING_REACH,
     JAW_WIDENING_STEP,
@@ -74,7 +71,7 @@ from autofdp.label.selfcheck import (
     PROFILE_STEP,
     Doubt,
     check_labelling,
-    ears_on_top,
+    ears_off_their_tops,
     face_points,
     face_samples,
     head_asymmetry,
@@ -230,8 +227,8 @@ def _label_from_geometry(mesh: FaceMesh, detector: LandmarkDetector, options: La
                          stage: _Stage, openness: np.ndarray | None = None) -> dict | None:
     """The first labelling without doubt from hints the shape gives
     (:mod:`autofdp.label.geometry_hints`), else the first doubted on its ears alone
-    (:func:`autofdp.label.selfcheck.ears_on_top`), or None when there is none; ``openness`` the
-    mesh's :func:`autofdp.render.shading.ambient_occlusion` when already cast."""
+    (:func:`autofdp.label.selfcheck.ears_off_their_tops`), or None when there is none;
+    ``openness`` the mesh's :func:`autofdp.render.shading.ambient_occlusion` when already cast."""
     from dataclasses import replace
 
     surface = mesh.surface
@@ -420,10 +417,10 @@ TOP_EAR_CONFIDENCE = 0.5
 def _onto_ears_on_top(scene: LabelScene, rig: dict, estimates: dict[str, FdpEstimate]) -> bool:
     """Move the ear points onto ears that stand on the head's top (in place); whether it did.
 
-    An animal's ears stand on its head's top (:func:`autofdp.label.selfcheck.ears_on_top`),
-    above the window the side search looks in, which then takes the cheeks. Where an ear
-    rises there and every ear point of its side is far below it (what the ``ears`` doubt
-    finds), the side's points go onto that ear: its tip is the top (10.1/10.2), its back at
+    An animal's ears stand on its head's top, above the window the side search looks in,
+    which then takes the cheeks. Where an ear rises there and every ear point of its side is
+    far below it (:func:`autofdp.label.selfcheck.ears_off_their_tops`, what the ``ears``
+    doubt finds), the side's points go onto that ear: its tip is the top (10.1/10.2), its back at
     half height the back (10.3/10.4), its base in front the upper contact with the head
     (10.9/10.10), its base behind the lower one (10.7/10.8) and its base outside the lobe's
     bottom (10.5/10.6), each the nearest surface point.
@@ -438,11 +435,7 @@ def _onto_ears_on_top(scene: LabelScene, rig: dict, estimates: dict[str, FdpEsti
         return False
     depths = _crown_depths(points)
     moved = False
-    for side, (rise, x, top) in ears_on_top(crown).items():
-        ids = [i for i in (EAR_POINTS[0::2] if side > 0 else EAR_POINTS[1::2]) if i in points]
-        if rise <= CROWN_EAR_RISE or not ids or \
-                any(points[i][1] >= top - CROWN_EAR_BELOW for i in ids):
-            continue
+    for side, (rise, x, top, _) in ears_off_their_tops(points, crown).items():
         row = crown[int(np.argmin(np.abs(CROWN_XS - x)))]
         tip = int(np.nanargmin(np.abs(row - top)))
         base = top - rise

@@ -542,16 +542,26 @@ def ears_on_top(crown: np.ndarray) -> dict[float, tuple[float, float, float]]:
     return out
 
 
-def _check_ears_on_top(p: Mapping[str, np.ndarray], crown: np.ndarray) -> Doubt | None:
-    off, worst = [], ""
+def ears_off_their_tops(p: Mapping[str, np.ndarray], crown: np.ndarray
+                        ) -> dict[float, tuple[float, float, float, list[str]]]:
+    """The sides whose ears stand on the head's top (:func:`ears_on_top`, a rise over
+    :data:`CROWN_EAR_RISE`) while every ear point of the side is more than
+    :data:`CROWN_EAR_BELOW` ES0 under the ear's top: ``{side: (rise, x, top, ear points)}``
+    (``p`` face frame in ES0, as :func:`face_points`)."""
+    out = {}
     for side, (rise, x, top) in ears_on_top(crown).items():
         ids = [i for i in (EAR_POINTS[0::2] if side > 0 else EAR_POINTS[1::2]) if i in p]
-        if rise <= CROWN_EAR_RISE or not ids:
-            continue
-        if all(p[i][1] < top - CROWN_EAR_BELOW for i in ids):
-            off += ids
-            worst = worst or (f"{rise:.2f} ES0 at x {x:+.2f} to {top:.2f} above the pupils, "
-                              f"the ear points at most {max(p[i][1] for i in ids):.2f}")
+        if rise > CROWN_EAR_RISE and ids and all(p[i][1] < top - CROWN_EAR_BELOW for i in ids):
+            out[side] = (rise, x, top, ids)
+    return out
+
+
+def _check_ears_on_top(p: Mapping[str, np.ndarray], crown: np.ndarray) -> Doubt | None:
+    off, worst = [], ""
+    for rise, x, top, ids in ears_off_their_tops(p, crown).values():
+        off += ids
+        worst = worst or (f"{rise:.2f} ES0 at x {x:+.2f} to {top:.2f} above the pupils, "
+                          f"the ear points at most {max(p[i][1] for i in ids):.2f}")
     if not off:
         return None
     fdps = tuple(sorted(off, key=_sort_key))
