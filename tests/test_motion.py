@@ -496,6 +496,31 @@ def test_a_lowered_lower_lip_slides_back_and_out_a_raised_one_does_not(name):
         assert abs(out) > 0.3  # the mid points are well off the midline
 
 
+@pytest.mark.parametrize("name", ["fixture", "ict"])
+def test_a_lower_lip_pulled_back_rolls_in_over_the_teeth(name):
+    # push_b_lip below 0 (rig.assemble.lips_roll_in): the contact line 2.3 goes back by exactly
+    # the value, the vermilion turns in and the skin under the vermilion border comes forward,
+    # where a plain mirror of the push moves every vertex back. The upper lip's push keeps one
+    # interval: pulled back, it is the push's mirror image.
+    mesh, rig, deformer = rigged(name)
+    frame = FaceFrame.from_dict(rig["frame"])
+    axes = np.asarray(frame.axes, float)
+    step = rig["fapu"]["MNS0"] * 200.0 / 1024.0
+    pulled = _move(deformer, 16, -200.0) @ axes.T
+    pushed = _move(deformer, 16, 200.0) @ axes.T
+    contact = rig["fdp"]["2.3"]["vertex"]
+    assert pulled[contact] == pytest.approx([0.0, 0.0, -step], abs=ALONG_TOLERANCE * step)
+    face = frame.to_face(mesh.vertices.astype(float))
+    border = face[rig["fdp"]["8.2"]["vertex"], 1]
+    under = face[:, 1] < border - 0.5 * (face[contact, 1] - border)
+    # Forward by a tenth of the pull at least (0.15 on the fixture, 0.27 on ICT); the mirror of
+    # the push moves all of it back (or not at all).
+    assert pulled[under, 2].max() > 0.1 * step
+    assert pushed[:, 2].min() > -1e-6 * step  # pushed, nothing goes back: one roll only
+    upper_pulled, upper_pushed = _move(deformer, 17, -200.0), _move(deformer, 17, 200.0)
+    np.testing.assert_allclose(upper_pulled, -upper_pushed, atol=1e-6 * step)
+
+
 def test_a_blink_draws_no_bottom_lid_of_an_eye_shut_at_rest():
     # The scan's eyes are surfaced over (its pupils' notes say shut): its bottom lid drawn
     # alone sheared the seam where the lids meet, one vertex still beside moving ones.

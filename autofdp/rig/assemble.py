@@ -458,6 +458,9 @@ def make_tables(builder: RegionBuilder, rig: Mapping, regions: Mapping, rots: Ma
         if barrier.name == "lips":
             sticky_lips(tables, barrier, builder.solver.rep)
     lowered_lip_slides(tables, builder.face_coords, builder.frame, builder.fapu)
+    lips_roll_in(tables, builder.face_coords, builder.normals @ builder.frame.axes[2],
+                 builder.frame,
+                 {f: builder.fdp_vertex(f) for f in LIP_ROLL_POINTS if f in rig["fdp"]})
     eyeball_tables(tables, rots, rig, builder.vertices)
     brows_spread_above(tables, builder, rig)
     blink_draws_lower_lid(tables, rots, builder.frame, builder.fapu,
@@ -551,6 +554,60 @@ def lowered_lip_slides(tables: Mapping[int, facedeftable.FaceDefTable], face: np
         # these two, back (-z) and out, each in proportion to the drop.
         table.motion_negative = table.motion + drop * (LOWER_LIP_BACK * z_axis
                                                        - LOWER_LIP_OUT * out)
+
+
+#: The lip push (Table C-1: +z, forward) whose negative values pull the lip back against the
+#: teeth and roll it in, with the lip's inner (contact line) and outer (vermilion border)
+#: midpoints: the lower lip only (the upper lip's push 17 keeps one interval: README, "Motion").
+LIP_ROLLS = ((16, "2.3", "8.2"),)
+LIP_ROLL_POINTS = ("2.3", "8.2")
+
+
+def lips_roll_in(tables: Mapping[int, facedeftable.FaceDefTable], face: np.ndarray,
+                 facing: np.ndarray, frame, fdp_vertex: Mapping[str, int]) -> None:
+    """The lips' pushes get a second interval: pulled back, a lip rolls in over its teeth.
+
+    A lip cannot go straight back through the teeth behind it: its body turns about a line
+    along the lip one vermilion height beyond its vermilion border (the lip's root), so the
+    contact line goes back over the teeth's edge, the vermilion turns inward, and the skin
+    beyond the border comes forward. The roll's lever is the height above (below) that line in
+    units of the contact line's, clipped to [-1, 1] and faded to 0 another height beyond it,
+    times the push's own weight, so the FDP's row keeps Table C-1's direction exactly; the
+    turn's other component (up or down, by depth against the contact line's) is clipped alike.
+
+    Parameters
+    ----------
+    tables : mapping of int to FaceDefTable
+        Changed in place (:data:`LIP_ROLLS`).
+    face : (n, 3) float
+        Vertex positions in the face frame.
+    facing : (n,) float
+        Each vertex normal's component along the face's z (forward): the lining faces back.
+    frame : FaceFrame
+        Its ``axes`` (rows x, y, z, mesh coordinates).
+    fdp_vertex : mapping of str to int
+        Vertex of each of :data:`LIP_ROLL_POINTS` that is labelled.
+    """
+    y_axis, z_axis = (np.asarray(a, float) for a in frame.axes[1:])
+    for fap, inner, outer in LIP_ROLLS:
+        table = tables.get(fap)
+        if table is None or inner not in fdp_vertex or outer not in fdp_vertex:
+            continue
+        p_in, p_out = face[fdp_vertex[inner]], face[fdp_vertex[outer]]
+        height = p_in[1] - p_out[1]  # > 0 on the lower lip, < 0 on the upper
+        if abs(height) < 1e-9:
+            continue
+        root = p_out[1] - height
+        weight = table.motion @ z_axis
+        p = face[table.vertices]
+        t = (p[:, 1] - root) / (p_in[1] - root)
+        lever = np.where(t >= -1.0, np.minimum(t, 1.0), np.minimum(-(2.0 + t), 0.0))
+        # The lip's inside (the mouth's lining, facing back) goes back with the contact line.
+        behind = facing[table.vertices] < 0.0
+        lever = np.where(behind, 1.0, lever)
+        lift = np.where(behind, 0.0, np.clip(-(p[:, 2] - p_in[2]) / (p_in[1] - root), -1.0, 1.0))
+        table.motion_negative = weight[:, None] * (lever[:, None] * z_axis
+                                                   + lift[:, None] * y_axis)
 
 
 #: How far a blink draws the bottom lid toward the nose, in ES0 at full closure (FAP 19/20 =
