@@ -65,7 +65,7 @@ EYE_MODEL_LOWER = (2, 3, 4, 5, 6)
 EYE_MODEL_CORNERS = (0, 8)
 #: The left/right FAP pairs whose side difference is cleared of what follows the head's yaw
 #: (:func:`turn_balanced`): the outer brows. The inner and middle brows' differences follow the
-#: yaw too, but balancing them lowered some of them in the round trips (README).
+#: yaw too, but balancing them lowered some of them in the round trips (docs/notes/capture.md).
 TURN_BALANCED_PAIRS = ((35, 36),)
 #: Yaw below which nothing is balanced, radians (5 degrees): a frontal take is left exactly as
 #: read, and the yaw jitter of a still head (about a degree) does not enter the fit.
