@@ -471,7 +471,7 @@ def make_tables(builder: RegionBuilder, rig: Mapping, regions: Mapping, rots: Ma
 #: frontalis' whole sheet. Beyond it the raise's region reaches :data:`BROW_SHEET_UP` times its
 #: radius up. (Chosen on VREng's surprise on MakeHuman's head, where the region alone bunched
 #: the skin into one ridge, and ARKit's browInnerUp, which a lower border spreads past the
-#: artists' raise: README, "Motion".)
+#: artists' raise: docs/notes/motion.md.)
 BROW_RAISES, BROW_SHEET_BORDER, BROW_SHEET_UP = (31, 32, 33, 34, 35, 36), 200.0, 3.0
 
 

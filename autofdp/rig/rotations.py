@@ -172,7 +172,7 @@ def mouth_part_weights(builder: RegionBuilder, labels: np.ndarray, skin: int,
 
     The mandible's fade across its plane (``plane_weights``) is the skin's: half a cheek
     wide, it runs through the teeth, and played on them it turned ICT's top teeth by a third
-    of the jaw and bent each tooth (README, Motion). A tooth is bone: it turns with the
+    of the jaw and bent each tooth (docs/notes/motion.md). A tooth is bone: it turns with the
     jaw (weight 1) when most of the fade's weight on it says it is the jaw's (mean >= 0.5),
     else it stays with the skull (0). A part much larger than the teeth (gums and tongue in one
     mesh, :data:`SOFT_PART_SIZE`) takes, vertex by vertex, the weight of the nearest tooth,
