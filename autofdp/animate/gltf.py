@@ -28,7 +28,7 @@ only the vertices a target moves (value not exactly 0, so nothing is lost), each
 index and its value; a target that moves most of the mesh stays dense. A face's FAP or ARKit
 target moves a small part of the head (the ICT head's 67 ARKit and viseme targets: 17 % of the
 vertex slots), so the file shrinks about 4.5 times. three.js's ``GLTFLoader`` and Blender's
-importer expand sparse accessors on load (README, "ARKit blend shapes", says what was checked).
+importer expand sparse accessors on load (docs/notes/arkit.md says what was checked).
 """
 
 from __future__ import annotations
