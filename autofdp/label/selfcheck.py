@@ -10,7 +10,8 @@ of ES0, so that nothing depends on the file's orientation or units. The threshol
 what the corpus meshes give (the scans, ICT, MakeHuman, the MediaPipe faces and the bundled face,
 plainly and in the invariance tests' rotations with ``--auto-orient``) and what labellings with
 points off their features give (a stylized monkey head labelled on the side of its head and an
-ear: the README's table has the figures); each constant says where it sits and why.
+ear: the table in docs/notes/stylized_heads.md has the figures); each constant says where it
+sits and why.
 """
 
 from __future__ import annotations
