@@ -87,7 +87,7 @@ def _add_lights(
     right, up = camera.pose[:3, 0], camera.pose[:3, 1]
     # Raking light (the key 72 degrees above the view, the fills 78 degrees to the sides)
     # shows the relief of an untextured face to the detector: of the key angles tried, it
-    # gave the labelling accuracy the widest margins to its targets (the README's figures).
+    # gave the labelling accuracy the widest margins to its targets (docs/notes/labelling.md).
     lights = ((up * 3.0, 3.0), (right * 4.8, 1.2), (-right * 4.8, 1.0))
     if lighting == "key":
         lights = lights[:1]
