@@ -521,6 +521,19 @@ def test_a_lower_lip_pulled_back_rolls_in_over_the_teeth(name):
     np.testing.assert_allclose(upper_pulled, -upper_pushed, atol=1e-6 * step)
 
 
+def test_a_top_lid_opened_wider_moves_skin_that_a_closing_one_leaves():
+    # A closing top lid turns the skin up to its crease (rotations.LID_REACH); opened wider,
+    # the fold above goes up with it, to LID_OPEN_REACH (assemble.lids_open_wider). With one
+    # set of weights for both directions, what stays still closing would stay still opening.
+    mesh, rig, deformer = rigged("ict")
+    for fap, point in ((19, "3.1"), (20, "3.2")):
+        opening, closing = _move(deformer, fap, -300.0), _move(deformer, fap, 300.0)
+        lid = np.linalg.norm(opening[rig["fdp"][point]["vertex"]])
+        still = np.linalg.norm(closing, axis=1) < 1e-6 * lid
+        # 0.12 of the lid's own motion on ICT, at the foot of the wider fade; 0 with one set.
+        assert np.linalg.norm(opening[still], axis=1).max() > 0.05 * lid, fap
+
+
 def test_a_blink_draws_no_bottom_lid_of_an_eye_shut_at_rest():
     # The scan's eyes are surfaced over (its pupils' notes say shut): its bottom lid drawn
     # alone sheared the seam where the lids meet, one vertex still beside moving ones.

@@ -465,6 +465,7 @@ def make_tables(builder: RegionBuilder, rig: Mapping, regions: Mapping, rots: Ma
     brows_spread_above(tables, builder, rig)
     blink_draws_lower_lid(tables, rots, builder.frame, builder.fapu,
                           builder.labels == builder.skin, shut_eyes(rig))
+    lids_open_wider(tables, rots, builder, rig, regions, shut_eyes(rig))
     carry(tables, None)
     return tables
 
@@ -648,6 +649,69 @@ def blink_draws_lower_lid(tables: dict, rots: Mapping, frame, fapu: Mapping[str,
         tables[fap] = facedeftable.FaceDefTable(
             fap=fap, unit="IRISD", fdp=str(rots[str(fap)].get("fdp", "")), vertices=ids.copy(),
             motion=motion, motion_negative=np.zeros_like(motion))
+
+
+#: The top lids' FAPs, their eye (:data:`autofdp.rig.rotations.LIDS`) and pupil.
+TOP_LIDS = ((19, "left", "3.5"), (20, "right", "3.6"))
+
+
+def lids_open_wider(tables: dict, rots: Mapping, builder: RegionBuilder, rig: Mapping,
+                    regions: Mapping, shut: Collection[str] = ()) -> None:
+    """FAP 19/20's tables get a second interval: opened wider, the top lid's fold goes up too.
+
+    The lid's rotation has the closing lid's weights (:data:`rotations.LID_REACH`); below 0
+    the table adds what the weights of :data:`rotations.LID_OPEN_REACH` turn on top of them,
+    linearised (``angle x weight x (axis x (p - centre))``: a widening turns the lid a few
+    tenths of a radian, where the difference from the exact turn is a few hundredths of the
+    lever). Positive values (closing) are unchanged; an eye shut at rest (``shut``) gets none.
+
+    Parameters
+    ----------
+    tables : dict of int to FaceDefTable
+        Changed in place: 19 and 20 gain (or get) the interval below 0.
+    rots : mapping
+        The rotations (the lids' centres, axes and rates).
+    builder : RegionBuilder
+        The mesh's builder.
+    rig : dict
+        The labelled rig.
+    regions : mapping of str to Region
+        The regions (the lid points' keep the weights to their barriers).
+    shut : collection of str
+        Pupils of eyes shut at rest (:func:`shut_eyes`).
+    """
+    skin = builder.labels == builder.skin
+    irisd0 = builder.fapu["IRISD0"]
+    for fap, side, pupil in TOP_LIDS:
+        entry = rots.get(str(fap))
+        if entry is None or pupil in shut or not rotations.lids_turn(builder, rig, side):
+            continue
+        closing = rotations.lid_weights(builder, rig, side, "upper", rotations.LID_REACH["upper"],
+                                        regions)
+        opening = rotations.lid_weights(builder, rig, side, "upper", rotations.LID_OPEN_REACH,
+                                        regions)
+        extra = np.where(skin, opening - closing, 0.0)
+        ids = np.flatnonzero(extra > 1e-6)
+        axis = np.asarray(entry["axis"], float)
+        lever = np.cross(axis, builder.vertices[ids] - np.asarray(entry["center"], float))
+        # Per unit of the FAP (IRISD0 / 1024), as the table's motion factors are.
+        negative = (float(entry["radians_per_unit"]) * 1024.0 / irisd0) * extra[ids, None] * lever
+        old = tables.get(fap)
+        if old is None:
+            tables[fap] = facedeftable.FaceDefTable(
+                fap=fap, unit="IRISD", fdp=str(entry.get("fdp", "")), vertices=ids,
+                motion=np.zeros_like(negative), motion_negative=negative)
+            continue
+        merged = np.concatenate([old.vertices, np.setdiff1d(ids, old.vertices)])
+        motion = np.zeros((len(merged), 3))
+        motion[:len(old.vertices)] = old.motion
+        below = np.zeros((len(merged), 3))
+        if old.motion_negative is not None:
+            below[:len(old.vertices)] = old.motion_negative
+        below[_positions(merged, ids)] += negative
+        tables[fap] = facedeftable.FaceDefTable(
+            fap=fap, unit=old.unit, fdp=old.fdp, vertices=merged, motion=motion,
+            motion_negative=below)
 
 
 def rebuild_fdp(builder: RegionBuilder, rig: Mapping, fdp_id: str,

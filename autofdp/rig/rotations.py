@@ -570,14 +570,81 @@ LIDS = {
     "right": (20, "3.2", 22, "3.4", ("3.8", "3.12"), "right eyelids", "3.6"),
 }
 #: How far up (the top lid) or down (the bottom lid) from the lid margin the lid's motion fades
-#: out, in ES0: the top lid moves up to its crease (8-10 mm over 63), the skin above stays; the
-#: bottom lid down to where it meets the cheek.
+#: out, in ES0: closing, the top lid moves up to its crease (8-10 mm over 63), the skin above
+#: stays; the bottom lid down to where it meets the cheek.
 LID_REACH = {"upper": 0.2, "lower": 0.2}
+#: Opened wider (FAP 19/20 < 0), the levator draws the top lid into the orbit and the skin fold
+#: above its crease goes up with it, to below the brow: the fade reaches this far, in ES0.
+LID_OPEN_REACH = 0.25
 #: The lid margin travels together between its corners; past each corner its motion fades out
 #: over this fraction of the eye's width (the skin beside the corner folds with the lid).
 LID_CORNER_FADE = 0.15
 #: Eyeball radius in ES0 where the mesh has no eyeball to measure (an adult's 12 mm over 63 mm).
 EYEBALL_RADIUS_ESTIMATE = 0.19
+
+
+def lids_turn(builder: RegionBuilder, rig: Mapping, side: str) -> bool:
+    """Whether one eye's lids can turn: its lid cut and its lid and corner points are there."""
+    _, up_fdp, _, low_fdp, corners, name, _ = LIDS[side]
+    return all(i in rig["fdp"] for i in (up_fdp, low_fdp, *corners)) and \
+        any(b.name == name for b in builder.barriers)
+
+
+def lid_weights(builder: RegionBuilder, rig: Mapping, side: str, which: str, reach: float,
+                regions: Mapping | None = None) -> np.ndarray | None:
+    """One lid's turn weights, ``(n,)`` float; None where the lid has no cut or points.
+
+    1 along the lid's margin between the eye's corners, fading to the corners
+    (:data:`LID_CORNER_FADE`) and away from the margin over ``reach`` (ES0, cosine), on the lid's
+    own side of the eyelid cut only, and within the lid point's region when ``regions`` has it.
+
+    Parameters
+    ----------
+    builder : RegionBuilder
+        The mesh's builder (its eyelid barriers and geodesic solver).
+    rig : dict
+        The labelled rig.
+    side : str
+        ``"left"`` or ``"right"`` (:data:`LIDS`).
+    which : str
+        ``"upper"`` or ``"lower"``.
+    reach : float
+        How far from the margin the motion fades out, ES0.
+    regions : mapping of str to Region, optional
+        The regions (the lid point's keeps the weights to its barriers and guards).
+    """
+    if not lids_turn(builder, rig, side):
+        return None
+    _, up_fdp, _, low_fdp, corners, name, _ = LIDS[side]
+    barrier = next(b for b in builder.barriers if b.name == name)
+    face = builder.face_coords
+    xa, xb = sorted(face[builder.fdp_vertex(c), 0] for c in corners)
+    t = (face[:, 0] - xa) / max(xb - xa, 1e-30)
+    along = smoothstep((t + LID_CORNER_FADE) / LID_CORNER_FADE) * \
+        smoothstep((1.0 + LID_CORNER_FADE - t) / LID_CORNER_FADE)
+    point, factor = (up_fdp, barrier.upper_factor) if which == "upper" else \
+        (low_fdp, barrier.lower_factor)
+    reach = reach * builder.fapu["ES0"]
+    # The lid's own margin: the cut line for the top lid, the lower contour for the bottom one
+    # (on an open eye the two are the opening's height apart).
+    edge = barrier.path if which == "upper" or len(barrier.lower_path) < 2 \
+        else barrier.lower_path
+    # The lid's own point counts as margin too: a traced contour can run inside a socket, away
+    # from the skin a shut lid shows (Lee Perry-Smith's scan).
+    sources = np.unique(np.concatenate([np.asarray(edge, np.int64),
+                                        [builder.fdp_vertex(point), builder.skin_vertex(point)]]))
+    margin = builder.cut_solver.distance(sources, max_distance=reach)
+    w = np.where(np.isfinite(margin),
+                 falloff_weights(np.nan_to_num(margin, posinf=reach), reach, "cosine"),
+                 0.0) * along * factor
+    if regions is not None and point in regions:
+        # Within the lid point's own region: its barriers and guards say which skin is this
+        # lid's where the traced contour and the opening disagree.
+        inside = np.zeros(len(w), bool)
+        inside[np.asarray(regions[point].vertices, np.int64)] = True
+        w[~inside] = 0.0
+    w[builder.fdp_vertex(point)] = 1.0
+    return w
 
 
 def lid_rotations(builder: RegionBuilder, rig: Mapping, eyeball_centers: Mapping[str, np.ndarray],
@@ -588,23 +655,20 @@ def lid_rotations(builder: RegionBuilder, rig: Mapping, eyeball_centers: Mapping
     ball. Each lid FAP turns the lid about the face's x axis through the eyeball's centre (an
     estimate behind the pupil where the mesh has no eyeball) by an angle proportional to the
     value, set so that 1024 brings the lid's FDP to the other lid's height (IRISD0 is the
-    opening: Table C-1's full closure). The weight is 1 along the margin between the corners,
-    fading to the corners (:data:`LID_CORNER_FADE`) and away from the margin over
-    :data:`LID_REACH` (cosine), on the lid's own side of the eyelid cut only. Lashes and films
-    that ride on a lid follow it (:func:`autofdp.rig.assemble.carry_attached_parts`).
+    opening: Table C-1's full closure). The weights are :func:`lid_weights`' with
+    :data:`LID_REACH` (a top lid opened wider reaches further up: its tables' second interval,
+    :func:`autofdp.rig.assemble.lids_open_wider`). Lashes and films that ride on a lid follow it
+    (:func:`autofdp.rig.assemble.carry_attached_parts`).
     """
     fdp = rig["fdp"]
     frame, es0, irisd0 = builder.frame, builder.fapu["ES0"], builder.fapu["IRISD0"]
-    barriers = {b.name: b for b in builder.barriers}
     face = builder.face_coords
     out: dict = {}
     notes = []
-    for side, (up_fap, up_fdp, low_fap, low_fdp, corners, name, pupil) in LIDS.items():
-        needed = (up_fdp, low_fdp, *corners)
-        if not all(i in fdp for i in needed) or name not in barriers:
+    for side, (up_fap, up_fdp, low_fap, low_fdp, _, _, pupil) in LIDS.items():
+        if not lids_turn(builder, rig, side):
             notes.append(f"{side} lids: FaceDefTables (no lid cut or lid points to turn about)")
             continue
-        barrier = barriers[name]
         if pupil in eyeball_centers:
             center = np.asarray(eyeball_centers[pupil], float)
         else:
@@ -613,34 +677,9 @@ def lid_rotations(builder: RegionBuilder, rig: Mapping, eyeball_centers: Mapping
                        + builder.vertices[builder.fdp_vertex(low_fdp)])
             center = eye - EYEBALL_RADIUS_ESTIMATE * es0 * frame.axes[2]
         c_face = frame.to_face(center[None])[0]
-        xa, xb = sorted(face[builder.fdp_vertex(c), 0] for c in corners)
-        t = (face[:, 0] - xa) / max(xb - xa, 1e-30)
-        along = smoothstep((t + LID_CORNER_FADE) / LID_CORNER_FADE) * \
-            smoothstep((1.0 + LID_CORNER_FADE - t) / LID_CORNER_FADE)
-        for fap, point, which, factor in ((up_fap, up_fdp, "upper", barrier.upper_factor),
-                                          (low_fap, low_fdp, "lower", barrier.lower_factor)):
-            reach = LID_REACH[which] * es0
-            # The lid's own margin: the cut line for the top lid, the lower contour for the
-            # bottom one (on an open eye the two are the opening's height apart).
-            edge = barrier.path if which == "upper" or len(barrier.lower_path) < 2 \
-                else barrier.lower_path
-            # The lid's own point counts as margin too: a traced contour can run inside a
-            # socket, away from the skin a shut lid shows (Lee Perry-Smith's scan).
-            sources = np.unique(np.concatenate([np.asarray(edge, np.int64),
-                                                [builder.fdp_vertex(point),
-                                                 builder.skin_vertex(point)]]))
-            margin = builder.cut_solver.distance(sources, max_distance=reach)
-            w = np.where(np.isfinite(margin),
-                         falloff_weights(np.nan_to_num(margin, posinf=reach), reach, "cosine"),
-                         0.0) * along * factor
-            if regions is not None and point in regions:
-                # Within the lid point's own region: its barriers and guards say which skin is
-                # this lid's where the traced contour and the opening disagree.
-                inside = np.zeros(len(w), bool)
-                inside[np.asarray(regions[point].vertices, np.int64)] = True
-                w[~inside] = 0.0
+        for fap, point, which in ((up_fap, up_fdp, "upper"), (low_fap, low_fdp, "lower")):
+            w = lid_weights(builder, rig, side, which, LID_REACH[which], regions)
             own = builder.fdp_vertex(point)
-            w[own] = 1.0
             ids = np.flatnonzero(w > 1e-6)
             y, z = face[own, 1] - c_face[1], face[own, 2] - c_face[2]
             rho, phi = np.hypot(y, z), np.arctan2(y, z)
