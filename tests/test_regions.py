@@ -483,8 +483,9 @@ def test_animation_data_is_json_ready_and_rebuild_changes_one_fdp():
     new = rebuild_fdp(builder, rig, "3.1", radius=new_radius)
     changed = {k: {kk for kk, vv in new[k].items() if json.dumps(vv) != before[k].get(kk)}
                for k in new}
-    # FAP 19 turns the lid (a rotation entry); no table uses 3.1.
-    assert changed == {"regions": {"3.1"}, "facedeftables": set(), "rotations": {"19"}}
+    # FAP 19 turns the lid (a rotation entry); its table is the lid's fold lifted when the eye
+    # opens wider (assemble.lids_open_wider), which the lid's region bounds.
+    assert changed == {"regions": {"3.1"}, "facedeftables": {"19"}, "rotations": {"19"}}
     assert new["regions"]["3.1"]["vertices"][0] == 385
     assert new["regions"]["3.1"]["radius"] == pytest.approx(new_radius, rel=1e-5)
     assert 385 in new["rotations"]["19"]["vertices"]

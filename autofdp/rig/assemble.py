@@ -683,9 +683,10 @@ def lids_open_wider(tables: dict, rots: Mapping, builder: RegionBuilder, rig: Ma
     skin = builder.labels == builder.skin
     irisd0 = builder.fapu["IRISD0"]
     for fap, side, pupil in TOP_LIDS:
-        entry = rots.get(str(fap))
-        if entry is None or pupil in shut or not rotations.lids_turn(builder, rig, side):
+        if str(fap) not in rots or pupil in shut or not rotations.lids_turn(builder, rig, side):
             continue
+        # The rotation as the rig stores it (rounded), so that rebuild_fdp makes the same table.
+        entry = rotations_entry({"lid": rots[str(fap)]}, float(rig["fapu"]["ES0"]))["lid"]
         closing = rotations.lid_weights(builder, rig, side, "upper", rotations.LID_REACH["upper"],
                                         regions)
         opening = rotations.lid_weights(builder, rig, side, "upper", rotations.LID_OPEN_REACH,
