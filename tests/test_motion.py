@@ -521,6 +521,23 @@ def test_a_lower_lip_pulled_back_rolls_in_over_the_teeth(name):
     np.testing.assert_allclose(upper_pulled, -upper_pushed, atol=1e-6 * step)
 
 
+@pytest.mark.parametrize("name", ["fixture", "ict"])
+def test_a_lifted_cheek_comes_forward_as_it_rises(name):
+    # lift_l/r_cheek (41/42): Table C-1's up plus the share of the face's z that
+    # motion_fields.csv's `forward` column gives, at every vertex; the FDP's up stays exact.
+    from autofdp.rig.facedeftable import forward_shares
+
+    mesh, rig, deformer = rigged(name)
+    axes = np.asarray(FaceFrame.from_dict(rig["frame"]).axes, float)
+    for fap in (41, 42):
+        moved = _move(deformer, fap, 200.0) @ axes.T
+        rising = moved[:, 1] > 1e-3 * np.abs(moved[:, 1]).max()
+        assert rising.sum() > 10, fap
+        # 1 %: the tables' 6 digits and float32 play, on the smallest motions kept.
+        np.testing.assert_allclose(moved[rising, 2] / moved[rising, 1], forward_shares()[fap],
+                                   rtol=1e-2)
+
+
 def test_a_top_lid_opened_wider_moves_skin_that_a_closing_one_leaves():
     # A closing top lid turns the skin up to its crease (rotations.LID_REACH); opened wider,
     # the fold above goes up with it, to LID_OPEN_REACH (assemble.lids_open_wider). With one

@@ -91,6 +91,14 @@ def motion_fields() -> dict[int, str]:
 
 
 @cache
+def forward_shares() -> dict[int, float]:
+    """``{fap: share}``: the face's z added to a FAP's direction (``motion_fields.csv``'s
+    ``forward`` column; a cheek lifted comes forward as it rises)."""
+    return {int(row["fap"]): float(row["forward"]) for row in read_table("motion_fields.csv")
+            if row["forward"].strip()}
+
+
+@cache
 def carried_points() -> dict[int, tuple[str, ...]]:
     """``{fap: (fdp, ...)}``: the other feature points a FAP moves with its own, as one sheet.
 
@@ -174,6 +182,10 @@ def build_table(fap: int, region_vertices: np.ndarray, weights: np.ndarray,
                                               depth / np.linalg.norm(depth))[0], (len(ids), 1))
     else:
         directions = np.tile(axis, (len(ids), 1))
+    if fap in forward_shares():
+        # The face's z is at right angles to Table C-1's y: the FDP's own component stays exact.
+        depth = frame.to_mesh_direction(np.array([0.0, 0.0, 1.0]))
+        directions = directions + forward_shares()[fap] * depth / np.linalg.norm(depth)
     motion = np.asarray(weights, float)[:, None] * directions
     return FaceDefTable(fap=fap, unit=unit, fdp=fdp,
                         vertices=np.asarray(region_vertices, np.int64), motion=motion)
