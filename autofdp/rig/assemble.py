@@ -606,7 +606,9 @@ def lips_roll_in(tables: Mapping[int, facedeftable.FaceDefTable], face: np.ndarr
         # The lip's inside (the mouth's lining, facing back) goes back with the contact line.
         behind = facing[table.vertices] < 0.0
         lever = np.where(behind, 1.0, lever)
-        lift = np.where(behind, 0.0, np.clip(-(p[:, 2] - p_in[2]) / (p_in[1] - root), -1.0, 1.0))
+        # The turn's other component fades with the lever below the line: the chin stays.
+        lift = np.where(behind, 0.0, np.clip(-(p[:, 2] - p_in[2]) / (p_in[1] - root), -1.0, 1.0)
+                        * np.clip(2.0 + t, 0.0, 1.0))
         table.motion_negative = weight[:, None] * (lever[:, None] * z_axis
                                                    + lift[:, None] * y_axis)
 
