@@ -559,7 +559,7 @@ def lowered_lip_slides(tables: Mapping[int, facedeftable.FaceDefTable], face: np
 
 #: The lip push (Table C-1: +z, forward) whose negative values pull the lip back against the
 #: teeth and roll it in, with the lip's inner (contact line) and outer (vermilion border)
-#: midpoints: the lower lip only (the upper lip's push 17 keeps one interval: README, "Motion").
+#: midpoints: the lower lip only (the upper lip's push 17 keeps one interval: docs/notes/motion.md).
 LIP_ROLLS = ((16, "2.3", "8.2"),)
 LIP_ROLL_POINTS = ("2.3", "8.2")
 
