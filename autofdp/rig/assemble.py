@@ -566,15 +566,17 @@ LIP_ROLL_POINTS = ("2.3", "8.2")
 
 def lips_roll_in(tables: Mapping[int, facedeftable.FaceDefTable], face: np.ndarray,
                  facing: np.ndarray, frame, fdp_vertex: Mapping[str, int]) -> None:
-    """The lips' pushes get a second interval: pulled back, a lip rolls in over its teeth.
+    """The pushes of :data:`LIP_ROLLS` get a second interval: pulled back, the lip rolls in.
 
     A lip cannot go straight back through the teeth behind it: its body turns about a line
     along the lip one vermilion height beyond its vermilion border (the lip's root), so the
     contact line goes back over the teeth's edge, the vermilion turns inward, and the skin
     beyond the border comes forward. The roll's lever is the height above (below) that line in
     units of the contact line's, clipped to [-1, 1] and faded to 0 another height beyond it,
-    times the push's own weight, so the FDP's row keeps Table C-1's direction exactly; the
-    turn's other component (up or down, by depth against the contact line's) is clipped alike.
+    times the push's own weight, so the FDP's row keeps Table C-1's direction exactly. The
+    turn's other component (up or down, by depth against the contact line's, clipped to [-1,
+    1]) fades to 0 over the same height beyond the line; the lip's lining (facing back) goes
+    straight back with the contact line.
 
     Parameters
     ----------
