@@ -438,3 +438,18 @@ def test_turn_balanced_is_continuous_in_the_yaw():
     a = turn_balanced(values, np.where(np.abs(yaw) > TURN_DEAD_ZONE, yaw, edge))
     b = turn_balanced(values, np.where(np.abs(yaw) > TURN_DEAD_ZONE, yaw, edge * 1.001))
     assert np.abs(a - b).max() < 0.5  # no pop where a frame crosses the dead zone
+
+
+def test_a_turned_head_does_not_read_as_the_lids_opening():
+    # Seen turned, an eye's width shrinks and its opening does not: read in the image plane,
+    # the still lids of this head turned by 0.5 rad read 131 at 19 / 20 and 33 at 21 / 22;
+    # read in the head's frame, as the other expressions are, they stay.
+    base = _face()
+    turn = _rot(1, 0.5)
+    frames = np.stack([base, base @ turn.T])
+    eyes = np.stack([_eye_points(base), _eye_points(base) @ turn.T])
+    track = _track(frames, np.ones(2, bool))
+    track.eye_points = eyes
+    v = faps_from_track(track, 25.0, CaptureOptions(neutral_frame=0, smooth=False)).stream.values
+    assert v[1, 49] == pytest.approx(50000, abs=5)
+    assert np.abs(v[1, 19:23]).max() <= 2, v[1, 19:23]

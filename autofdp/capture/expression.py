@@ -117,15 +117,17 @@ def eye_aspect(eye_points: np.ndarray) -> np.ndarray:
     Parameters
     ----------
     eye_points : (f, 2, 71, 3) float
-        The track's eye points (camera frame, px; :class:`~autofdp.capture.tracking.LandmarkTrack`).
+        The track's eye points (camera frame, px; :class:`~autofdp.capture.tracking.LandmarkTrack`),
+        or them brought back into the neutral head's place (what capture passes).
 
     Returns
     -------
     (f, 2) float
         Mean upper-lid height minus mean lower-lid height, across the corner line, over the
-        corner distance, all in the image plane. The model predicts the contour in units of its
+        corner distance, all in the x-y plane. The model predicts the contour in units of its
         crop, which is the eye's width: this ratio is what it measures, and it is independent of
-        the head's distance and of an in-plane tilt.
+        the head's distance and of an in-plane tilt. A turn or a nod is not: seen turned, an
+        eye's width shrinks and its opening does not, so capture undoes the head's pose first.
     """
     xy = eye_points[..., :2]
     a, b = xy[:, :, EYE_MODEL_CORNERS[0]], xy[:, :, EYE_MODEL_CORNERS[1]]

@@ -120,7 +120,12 @@ def faps_from_track(track: LandmarkTrack, fps: float, options: CaptureOptions = 
     values[found] = turn_balanced(expression_faps(local, neutral_local, neutral.fapu),
                                   angles[found, 1])
     if track.eye_points is not None:
-        values[found, 19:23] = eye_model_lids(track.eye_points, found, neutral, track.iris_dark)
+        # in the head's frame, as the other expressions: in the image, a turned eye's width
+        # shrinks and its opening does not, which read as the lids opening wider
+        eyes = track.eye_points[found]
+        eye_points = track.eye_points.copy()
+        eye_points[found] = pose.to_neutral(eyes.reshape(len(eyes), -1, 3)).reshape(eyes.shape)
+        values[found, 19:23] = eye_model_lids(eye_points, found, neutral, track.iris_dark)
     values[found, 48:51] = angles[found] / AU
     faps = captured_faps()
     if options.smooth:
@@ -137,7 +142,8 @@ def faps_from_track(track: LandmarkTrack, fps: float, options: CaptureOptions = 
 
 def eye_model_lids(eye_points: np.ndarray, found: np.ndarray, neutral: NeutralFace,
                    iris_dark: np.ndarray | None = None) -> np.ndarray:
-    """FAPs 19-22 ``(found frames, 4)`` from the iris model's eye contours ``(f, 2, 71, 3)``.
+    """FAPs 19-22 ``(found frames, 4)`` from the iris model's eye contours ``(f, 2, 71, 3)``,
+    brought back into the neutral head's place (:meth:`HeadPose.to_neutral`).
 
     The neutral opening and width of each eye are the means over the neutral's frames. With
     ``iris_dark (f, 2)`` (:func:`autofdp.capture.iris_shade.iris_dark_share`), each eye's
