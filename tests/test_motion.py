@@ -522,20 +522,25 @@ def test_a_lower_lip_pulled_back_rolls_in_over_the_teeth(name):
 
 
 @pytest.mark.parametrize("name", ["fixture", "ict"])
-def test_a_lifted_cheek_comes_forward_as_it_rises(name):
-    # lift_l/r_cheek (41/42): Table C-1's up plus the share of the face's z that
-    # motion_fields.csv's `forward` column gives, at every vertex; the FDP's up stays exact.
+def test_a_lifted_cheek_or_inner_brow_comes_forward_as_it_rises_and_not_as_it_falls(name):
+    # lift_l/r_cheek (41/42), raise_l/r_i_eyebrow (31/32): Table C-1's up plus the share of the
+    # face's z that motion_fields.csv's `forward` column gives, at every vertex; the FDP's up
+    # stays exact. A lowered brow follows the table alone (the table's interval below 0).
     from autofdp.rig.facedeftable import forward_shares
 
     mesh, rig, deformer = rigged(name)
     axes = np.asarray(FaceFrame.from_dict(rig["frame"]).axes, float)
-    for fap in (41, 42):
-        moved = _move(deformer, fap, 200.0) @ axes.T
+    assert {31, 32, 41, 42} <= set(forward_shares())
+    for fap in forward_shares():
+        moved = _move(deformer, fap, 150.0) @ axes.T
         rising = moved[:, 1] > 1e-3 * np.abs(moved[:, 1]).max()
         assert rising.sum() > 10, fap
         # 1 %: the tables' 6 digits and float32 play, on the smallest motions kept.
         np.testing.assert_allclose(moved[rising, 2] / moved[rising, 1], forward_shares()[fap],
                                    rtol=1e-2)
+        lowered = _move(deformer, fap, -150.0) @ axes.T  # 41/42 are unidirectional: still
+        assert np.abs(lowered[:, 2]).max() <= 1e-3 * np.abs(lowered[:, 1]).max(), fap
+        assert (np.abs(lowered).max() > 0) == (fap in (31, 32)), fap
 
 
 def test_a_top_lid_opened_wider_moves_skin_that_a_closing_one_leaves():

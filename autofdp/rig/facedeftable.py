@@ -93,7 +93,9 @@ def motion_fields() -> dict[int, str]:
 @cache
 def forward_shares() -> dict[int, float]:
     """``{fap: share}``: the face's z added to a FAP's direction (``motion_fields.csv``'s
-    ``forward`` column; a cheek lifted comes forward as it rises)."""
+    ``forward`` column; a cheek lifted or an inner brow raised comes forward as it rises, and
+    a brow lowered follows Table C-1's direction alone: :func:`build_table`'s
+    ``motion_negative``)."""
     return {int(row["fap"]): float(row["forward"]) for row in read_table("motion_fields.csv")
             if row["forward"].strip()}
 
@@ -182,13 +184,17 @@ def build_table(fap: int, region_vertices: np.ndarray, weights: np.ndarray,
                                               depth / np.linalg.norm(depth))[0], (len(ids), 1))
     else:
         directions = np.tile(axis, (len(ids), 1))
+    weights = np.asarray(weights, float)[:, None]
+    negative = None
     if fap in forward_shares():
         # The face's z is at right angles to Table C-1's y: the FDP's own component stays exact.
+        # Only a raise rides forward over the bone; lowered, the tissue follows the table.
         depth = frame.to_mesh_direction(np.array([0.0, 0.0, 1.0]))
+        negative = weights * directions
         directions = directions + forward_shares()[fap] * depth / np.linalg.norm(depth)
-    motion = np.asarray(weights, float)[:, None] * directions
     return FaceDefTable(fap=fap, unit=unit, fdp=fdp,
-                        vertices=np.asarray(region_vertices, np.int64), motion=motion)
+                        vertices=np.asarray(region_vertices, np.int64),
+                        motion=weights * directions, motion_negative=negative)
 
 
 def build_tables(regions: Mapping, rig: Mapping, *, exclude: Collection[int] = (),
