@@ -26,6 +26,7 @@ from autofdp.rig.facedeftable import (
     carried_points,
     carried_weights,
     faps_of,
+    forward_shares,
     translation_faps,
 )
 from autofdp.rig.regions import RegionBuilder
@@ -74,12 +75,18 @@ def test_fap_moves_its_fdp_exactly_along_table_c1():
     assert set(tables) == {fap for fap, (fdp, _, _) in translation_faps().items()
                            if fdp in rig["fdp"]}
     value = 317.0
+    depth = frame.to_mesh_direction(np.array([0.0, 0.0, 1.0]))
     for fap, table in tables.items():
         row = fap_table()[fap]
-        direction = frame.to_mesh_direction(np.array([float(row[k]) for k in ("dx", "dy", "dz")]))
+        table_direction = frame.to_mesh_direction(
+            np.array([float(row[k]) for k in ("dx", "dy", "dz")]))
+        # a raise that comes forward (motion_fields.csv's `forward`) adds the face's z at right
+        # angles to Table C-1's direction, which it keeps exactly
+        direction = table_direction + forward_shares().get(fap, 0.0) * depth
         moved = apply_tables(v, tables, rig["fapu"], {fap: value})
         unit = rig["fapu"][f"{row['unit']}0"]
         expected = v[0] + value * unit / 1024 * direction
+        assert (moved[0] - v[0]) @ table_direction == pytest.approx(value * unit / 1024)
         np.testing.assert_allclose(moved[0], expected, atol=1e-12 * unit)
         # Vertices outside the region do not move at all.
         outside = np.setdiff1d(np.arange(len(v)), table.vertices)
@@ -93,7 +100,8 @@ def test_fap_moves_its_fdp_exactly_along_table_c1():
             assert norm[0] == pytest.approx(1.0) and (norm <= 1.0 + 1e-12).all()
         else:
             w = regions[table.fdp].weights
-            assert norm[0] == pytest.approx(1.0) and (norm <= w + 1e-12).all()
+            length = np.linalg.norm(direction)
+            assert norm[0] == pytest.approx(length) and (norm <= length * w + 1e-12).all()
         np.testing.assert_allclose(np.cross(table.motion, direction), 0.0, atol=1e-12)
 
 
