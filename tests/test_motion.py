@@ -551,6 +551,42 @@ def test_a_top_lid_opened_wider_moves_skin_that_a_closing_one_leaves():
         assert np.linalg.norm(opening[still], axis=1).max() > 0.05 * lid, fap
 
 
+@pytest.mark.parametrize("name", ["ict", "makehuman"])
+def test_a_closing_top_lid_draws_its_lining_a_widened_one_leaves_it(name):
+    # The socket's roof behind the top lid (facing the eyeball, above its centre, behind the
+    # margin by more than half the lid's reach) turns with a closing lid
+    # (rotations.lid_lining_weights) and stays when the lid opens wider (assemble.lids_open_wider
+    # takes it back), as both artists' blinks and widened eyes do. Before, the closing lid's
+    # 0.2 ES0 reach left it still: ICT 0.015 of the lid point's motion, MakeHuman 0.
+    from autofdp.geometry.normals import vertex_normals
+
+    mesh, rig, deformer = rigged(name)
+    frame = FaceFrame.from_dict(rig["frame"])
+    es0 = rig["fapu"]["ES0"]
+    face = frame.to_face(mesh.vertices)
+    normals = vertex_normals(mesh.vertices, mesh.faces)
+    for fap, point, corners in ((19, "3.1", ("3.7", "3.11")), (20, "3.2", ("3.8", "3.12"))):
+        center = np.asarray(rig["rotations"][str(fap)]["center"], float)
+        c = frame.to_face(center[None])[0]
+        inward = center - mesh.vertices
+        radius = np.linalg.norm(inward, axis=1)
+        lid = rig["fdp"][point]["vertex"]
+        xa, xb = sorted(face[rig["fdp"][k]["vertex"], 0] for k in corners)
+        across = (face[:, 0] - xa) / (xb - xa)
+        roof = ((normals * inward).sum(1) > 0.9 * radius) & (face[:, 1] > c[1] + 0.1 * es0) \
+            & (face[:, 2] > c[2]) & (face[:, 2] < face[lid, 2] - 0.1 * es0) \
+            & (np.abs(across - 0.5) < 0.25) & (radius < 0.4 * es0)
+        assert roof.sum() >= 5, (name, fap)
+        closing, opening = _move(deformer, fap, 600.0), _move(deformer, fap, -300.0)
+        closing_share = np.linalg.norm(closing[roof], axis=1).mean() / np.linalg.norm(closing[lid])
+        opening_share = np.linalg.norm(opening[roof], axis=1).mean() / np.linalg.norm(opening[lid])
+        # 0.15-0.19 now; 0.1 leaves room for the mesh, far above the 0.015 before.
+        assert closing_share > 0.1, (name, fap, closing_share)
+        # ICT's widened fold reaches a few of these vertices (0.05 of the lid, as before); the
+        # lining turned both ways would move them more opening than closing.
+        assert opening_share < 0.5 * closing_share, (name, fap, opening_share, closing_share)
+
+
 def test_a_blink_draws_no_bottom_lid_of_an_eye_shut_at_rest():
     # The scan's eyes are surfaced over (its pupils' notes say shut): its bottom lid drawn
     # alone sheared the seam where the lids meet, one vertex still beside moving ones.

@@ -663,11 +663,13 @@ def lids_open_wider(tables: dict, rots: Mapping, builder: RegionBuilder, rig: Ma
                     regions: Mapping, shut: Collection[str] = ()) -> None:
     """FAP 19/20's tables get a second interval: opened wider, the top lid's fold goes up too.
 
-    The lid's rotation has the closing lid's weights (:data:`rotations.LID_REACH`); below 0
-    the table adds what the weights of :data:`rotations.LID_OPEN_REACH` turn on top of them,
-    linearised (``angle x weight x (axis x (p - centre))``: a widening turns the lid a few
-    tenths of a radian, where the difference from the exact turn is a few hundredths of the
-    lever). Positive values (closing) are unchanged; an eye shut at rest (``shut``) gets none.
+    The lid's rotation has the closing lid's weights (:func:`rotations.top_lid_weights`: its
+    reach and its lining); below 0 the table adds what the weights of
+    :data:`rotations.LID_OPEN_REACH`, without the lining, turn on top of them (the lining's
+    share taken back), linearised (``angle x weight x (axis x (p - centre))``: a widening
+    turns the lid a few tenths of a radian, where the difference from the exact turn is a few
+    hundredths of the lever). Positive values (closing) are unchanged; an eye shut at rest
+    (``shut``) gets none.
 
     Parameters
     ----------
@@ -691,12 +693,14 @@ def lids_open_wider(tables: dict, rots: Mapping, builder: RegionBuilder, rig: Ma
             continue
         # The rotation as the rig stores it (rounded), so that rebuild_fdp makes the same table.
         entry = rotations_entry({"lid": rots[str(fap)]}, float(rig["fapu"]["ES0"]))["lid"]
-        closing = rotations.lid_weights(builder, rig, side, "upper", rotations.LID_REACH["upper"],
-                                        regions)
+        closing = rotations.top_lid_weights(builder, rig, side, np.asarray(entry["center"], float),
+                                            regions)
         opening = rotations.lid_weights(builder, rig, side, "upper", rotations.LID_OPEN_REACH,
                                         regions)
+        # Where the closing lid's lining turns (more than the opening weights), the difference
+        # is negative: the widened lid leaves its lining where it is.
         extra = np.where(skin, opening - closing, 0.0)
-        ids = np.flatnonzero(extra > 1e-6)
+        ids = np.flatnonzero(np.abs(extra) > 1e-6)
         axis = np.asarray(entry["axis"], float)
         lever = np.cross(axis, builder.vertices[ids] - np.asarray(entry["center"], float))
         # Per unit of the FAP (IRISD0 / 1024), as the table's motion factors are.

@@ -581,6 +581,13 @@ LID_OPEN_REACH = 0.25
 LID_CORNER_FADE = 0.15
 #: Eyeball radius in ES0 where the mesh has no eyeball to measure (an adult's 12 mm over 63 mm).
 EYEBALL_RADIUS_ESTIMATE = 0.19
+#: Closing, the top lid draws its lining (the surface behind it that faces the eyeball, up into
+#: the socket) down with it: the lining turns by this share of the lid's turn at the margin,
+#: fading over :data:`LID_LINING_REACH` (ES0) from the margin. Opened wider, it stays
+#: (:func:`autofdp.rig.assemble.lids_open_wider` takes it back). Both artists' blinks (ICT, and
+#: MakeHuman's held-out one) move it so, neither artist's widened eye: docs/notes/motion.md.
+LID_LINING_SHARE = 0.5
+LID_LINING_REACH = 0.8
 
 
 def lids_turn(builder: RegionBuilder, rig: Mapping, side: str) -> bool:
@@ -647,6 +654,60 @@ def lid_weights(builder: RegionBuilder, rig: Mapping, side: str, which: str, rea
     return w
 
 
+def lid_lining_weights(builder: RegionBuilder, rig: Mapping, side: str,
+                       center: np.ndarray) -> np.ndarray | None:
+    """The top lid's lining's share of the lid's turn, ``(n,)`` float; None without lid cut.
+
+    :data:`LID_LINING_SHARE` times a cosine fade over :data:`LID_LINING_REACH` (ES0) from the
+    lid's margin, times how squarely the surface faces the eyeball's centre (its unit normal
+    against the direction to ``center``: 0 for skin facing out or sideways), on the top lid's
+    side of the eyelid cut (the barrier's upper factor) and between the eye's corners
+    (:data:`LID_CORNER_FADE`). A mesh without a socket lining gets nothing.
+
+    Parameters
+    ----------
+    builder : RegionBuilder
+        The mesh's builder (eyelid barriers, geodesic solver, normals).
+    rig : dict
+        The labelled rig.
+    side : str
+        ``"left"`` or ``"right"`` (:data:`LIDS`).
+    center : (3,) float
+        The eyeball's centre the lid turns about, mesh coordinates.
+    """
+    if not lids_turn(builder, rig, side):
+        return None
+    _, up_fdp, _, _, corners, name, _ = LIDS[side]
+    barrier = next(b for b in builder.barriers if b.name == name)
+    face = builder.face_coords
+    xa, xb = sorted(face[builder.fdp_vertex(c), 0] for c in corners)
+    t = (face[:, 0] - xa) / max(xb - xa, 1e-30)
+    along = smoothstep((t + LID_CORNER_FADE) / LID_CORNER_FADE) * \
+        smoothstep((1.0 + LID_CORNER_FADE - t) / LID_CORNER_FADE)
+    reach = LID_LINING_REACH * builder.fapu["ES0"]
+    sources = np.unique(np.concatenate([np.asarray(barrier.path, np.int64),
+                                        [builder.fdp_vertex(up_fdp),
+                                         builder.skin_vertex(up_fdp)]]))
+    margin = builder.cut_solver.distance(sources, max_distance=reach)
+    fade = np.where(np.isfinite(margin),
+                    falloff_weights(np.nan_to_num(margin, posinf=reach), reach, "cosine"), 0.0)
+    inward = np.asarray(center, float) - builder.vertices
+    inward /= np.maximum(np.linalg.norm(inward, axis=1, keepdims=True), 1e-30)
+    facing = np.clip(np.einsum("ij,ij->i", builder.normals, inward), 0.0, 1.0)
+    return LID_LINING_SHARE * fade * facing * along * barrier.upper_factor
+
+
+def top_lid_weights(builder: RegionBuilder, rig: Mapping, side: str, center: np.ndarray,
+                    regions: Mapping | None = None) -> np.ndarray | None:
+    """The closing top lid's turn weights, ``(n,)`` float: :func:`lid_weights` with
+    :data:`LID_REACH` and the lining behind the lid (:func:`lid_lining_weights`), the larger
+    of the two; None where the lid cannot turn."""
+    w = lid_weights(builder, rig, side, "upper", LID_REACH["upper"], regions)
+    if w is None:
+        return None
+    return np.maximum(w, lid_lining_weights(builder, rig, side, center))
+
+
 def lid_rotations(builder: RegionBuilder, rig: Mapping, eyeball_centers: Mapping[str, np.ndarray],
                   regions: Mapping | None = None) -> tuple[dict, list[str]]:
     """FAPs 19-22 as the lids turning about the eyeball's centre; ``(entries, notes)``.
@@ -656,7 +717,8 @@ def lid_rotations(builder: RegionBuilder, rig: Mapping, eyeball_centers: Mapping
     estimate behind the pupil where the mesh has no eyeball) by an angle proportional to the
     value, set so that 1024 brings the lid's FDP to the other lid's height (IRISD0 is the
     opening: Table C-1's full closure). The weights are :func:`lid_weights`' with
-    :data:`LID_REACH` (a top lid opened wider reaches further up: its tables' second interval,
+    :data:`LID_REACH`, the top lid's with its lining (:func:`top_lid_weights`; a top lid opened
+    wider reaches further up and leaves its lining: its tables' second interval,
     :func:`autofdp.rig.assemble.lids_open_wider`). Lashes and films that ride on a lid follow it
     (:func:`autofdp.rig.assemble.carry_attached_parts`).
     """
@@ -678,7 +740,8 @@ def lid_rotations(builder: RegionBuilder, rig: Mapping, eyeball_centers: Mapping
             center = eye - EYEBALL_RADIUS_ESTIMATE * es0 * frame.axes[2]
         c_face = frame.to_face(center[None])[0]
         for fap, point, which in ((up_fap, up_fdp, "upper"), (low_fap, low_fdp, "lower")):
-            w = lid_weights(builder, rig, side, which, LID_REACH[which], regions)
+            w = top_lid_weights(builder, rig, side, center, regions) if which == "upper" \
+                else lid_weights(builder, rig, side, which, LID_REACH[which], regions)
             own = builder.fdp_vertex(point)
             ids = np.flatnonzero(w > 1e-6)
             y, z = face[own, 1] - c_face[1], face[own, 2] - c_face[2]
