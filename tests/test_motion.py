@@ -580,7 +580,7 @@ def test_a_closing_top_lid_draws_its_lining_a_widened_one_leaves_it(name):
         closing, opening = _move(deformer, fap, 600.0), _move(deformer, fap, -300.0)
         closing_share = np.linalg.norm(closing[roof], axis=1).mean() / np.linalg.norm(closing[lid])
         opening_share = np.linalg.norm(opening[roof], axis=1).mean() / np.linalg.norm(opening[lid])
-        # 0.15-0.19 now; 0.1 leaves room for the mesh, far above the 0.015 before.
+        # 0.17 (ICT) and 0.28-0.30 (MakeHuman) now; 0.1 leaves room, far above 0.015 before.
         assert closing_share > 0.1, (name, fap, closing_share)
         # ICT's widened fold reaches a few of these vertices (0.05 of the lid, as before); the
         # lining turned both ways would move them more opening than closing.

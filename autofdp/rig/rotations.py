@@ -583,11 +583,11 @@ LID_CORNER_FADE = 0.15
 EYEBALL_RADIUS_ESTIMATE = 0.19
 #: Closing, the top lid draws its lining (the surface behind it that faces the eyeball, up into
 #: the socket) down with it: the lining turns by this share of the lid's turn at the margin,
-#: fading over :data:`LID_LINING_REACH` (ES0) from the margin. Opened wider, it stays
-#: (:func:`autofdp.rig.assemble.lids_open_wider` takes it back). Both artists' blinks (ICT, and
-#: MakeHuman's held-out one) move it so, neither artist's widened eye: docs/notes/motion.md.
-LID_LINING_SHARE = 0.5
-LID_LINING_REACH = 0.8
+#: fading out over :data:`LID_LINING_REACH` (ES0) from the margin. Opened wider, it stays
+#: (:func:`autofdp.rig.assemble.lids_open_wider` takes it back). Both artists' blinks (ICT's,
+#: and MakeHuman's held-out one) move it so, neither artist's widened eye: docs/notes/motion.md.
+LID_LINING_SHARE = 0.4
+LID_LINING_REACH = 1.0
 
 
 def lids_turn(builder: RegionBuilder, rig: Mapping, side: str) -> bool:
@@ -660,9 +660,10 @@ def lid_lining_weights(builder: RegionBuilder, rig: Mapping, side: str,
 
     :data:`LID_LINING_SHARE` times a cosine fade over :data:`LID_LINING_REACH` (ES0) from the
     lid's margin, times how squarely the surface faces the eyeball's centre (its unit normal
-    against the direction to ``center``: 0 for skin facing out or sideways), on the top lid's
-    side of the eyelid cut (the barrier's upper factor) and between the eye's corners
-    (:data:`LID_CORNER_FADE`). A mesh without a socket lining gets nothing.
+    against the direction to ``center``: 0 for skin facing out or sideways), between the eye's
+    corners (:data:`LID_CORNER_FADE`) and on the top lid's side of the eyelid cut: whole where
+    the barrier's race gives the top lid half or more, fading to 0 toward the bottom lid's
+    lining, where deep in the socket the two meet. A mesh without a socket lining gets nothing.
 
     Parameters
     ----------
@@ -694,7 +695,7 @@ def lid_lining_weights(builder: RegionBuilder, rig: Mapping, side: str,
     inward = np.asarray(center, float) - builder.vertices
     inward /= np.maximum(np.linalg.norm(inward, axis=1, keepdims=True), 1e-30)
     facing = np.clip(np.einsum("ij,ij->i", builder.normals, inward), 0.0, 1.0)
-    return LID_LINING_SHARE * fade * facing * along * barrier.upper_factor
+    return LID_LINING_SHARE * fade * facing * along * smoothstep(2.0 * barrier.upper_factor)
 
 
 def top_lid_weights(builder: RegionBuilder, rig: Mapping, side: str, center: np.ndarray,
