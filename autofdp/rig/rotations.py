@@ -624,26 +624,13 @@ def lid_weights(builder: RegionBuilder, rig: Mapping, side: str, which: str, rea
         return None
     _, up_fdp, _, low_fdp, corners, name, _ = LIDS[side]
     barrier = next(b for b in builder.barriers if b.name == name)
-    face = builder.face_coords
-    xa, xb = sorted(face[builder.fdp_vertex(c), 0] for c in corners)
-    t = (face[:, 0] - xa) / max(xb - xa, 1e-30)
-    along = smoothstep((t + LID_CORNER_FADE) / LID_CORNER_FADE) * \
-        smoothstep((1.0 + LID_CORNER_FADE - t) / LID_CORNER_FADE)
     point, factor = (up_fdp, barrier.upper_factor) if which == "upper" else \
         (low_fdp, barrier.lower_factor)
-    reach = reach * builder.fapu["ES0"]
     # The lid's own margin: the cut line for the top lid, the lower contour for the bottom one
     # (on an open eye the two are the opening's height apart).
     edge = barrier.path if which == "upper" or len(barrier.lower_path) < 2 \
         else barrier.lower_path
-    # The lid's own point counts as margin too: a traced contour can run inside a socket, away
-    # from the skin a shut lid shows (Lee Perry-Smith's scan).
-    sources = np.unique(np.concatenate([np.asarray(edge, np.int64),
-                                        [builder.fdp_vertex(point), builder.skin_vertex(point)]]))
-    margin = builder.cut_solver.distance(sources, max_distance=reach)
-    w = np.where(np.isfinite(margin),
-                 falloff_weights(np.nan_to_num(margin, posinf=reach), reach, "cosine"),
-                 0.0) * along * factor
+    w = _margin_fade(builder, edge, point, reach) * _between_corners(builder, corners) * factor
     if regions is not None and point in regions:
         # Within the lid point's own region: its barriers and guards say which skin is this
         # lid's where the traced contour and the opening disagree.
@@ -680,22 +667,38 @@ def lid_lining_weights(builder: RegionBuilder, rig: Mapping, side: str,
         return None
     _, up_fdp, _, _, corners, name, _ = LIDS[side]
     barrier = next(b for b in builder.barriers if b.name == name)
-    face = builder.face_coords
-    xa, xb = sorted(face[builder.fdp_vertex(c), 0] for c in corners)
-    t = (face[:, 0] - xa) / max(xb - xa, 1e-30)
-    along = smoothstep((t + LID_CORNER_FADE) / LID_CORNER_FADE) * \
-        smoothstep((1.0 + LID_CORNER_FADE - t) / LID_CORNER_FADE)
-    reach = LID_LINING_REACH * builder.fapu["ES0"]
-    sources = np.unique(np.concatenate([np.asarray(barrier.path, np.int64),
-                                        [builder.fdp_vertex(up_fdp),
-                                         builder.skin_vertex(up_fdp)]]))
-    margin = builder.cut_solver.distance(sources, max_distance=reach)
-    fade = np.where(np.isfinite(margin),
-                    falloff_weights(np.nan_to_num(margin, posinf=reach), reach, "cosine"), 0.0)
+    fade = _margin_fade(builder, barrier.path, up_fdp, LID_LINING_REACH)
     inward = np.asarray(center, float) - builder.vertices
     inward /= np.maximum(np.linalg.norm(inward, axis=1, keepdims=True), 1e-30)
     facing = np.clip(np.einsum("ij,ij->i", builder.normals, inward), 0.0, 1.0)
-    return LID_LINING_SHARE * fade * facing * along * smoothstep(2.0 * barrier.upper_factor)
+    return LID_LINING_SHARE * fade * facing * _between_corners(builder, corners) * \
+        smoothstep(2.0 * barrier.upper_factor)
+
+
+def _between_corners(builder: RegionBuilder, corners: tuple[str, str]) -> np.ndarray:
+    """``(n,)`` 1 between the eye's corner points along the face's x, fading past each over
+    :data:`LID_CORNER_FADE` of the eye's width."""
+    face = builder.face_coords
+    xa, xb = sorted(face[builder.fdp_vertex(c), 0] for c in corners)
+    t = (face[:, 0] - xa) / max(xb - xa, 1e-30)
+    return smoothstep((t + LID_CORNER_FADE) / LID_CORNER_FADE) * \
+        smoothstep((1.0 + LID_CORNER_FADE - t) / LID_CORNER_FADE)
+
+
+def _margin_fade(builder: RegionBuilder, edge: np.ndarray, point: str, reach: float
+                 ) -> np.ndarray:
+    """``(n,)`` a cosine fade from 1 on a lid's margin ``edge`` (vertex ids) to 0 at ``reach``
+    ES0 from it, geodesic on the cut surface; 0 beyond and off the surface.
+
+    The lid's own point counts as margin too: a traced contour can run inside a socket, away
+    from the skin a shut lid shows (Lee Perry-Smith's scan).
+    """
+    reach = reach * builder.fapu["ES0"]
+    sources = np.unique(np.concatenate([np.asarray(edge, np.int64),
+                                        [builder.fdp_vertex(point), builder.skin_vertex(point)]]))
+    margin = builder.cut_solver.distance(sources, max_distance=reach)
+    return np.where(np.isfinite(margin),
+                    falloff_weights(np.nan_to_num(margin, posinf=reach), reach, "cosine"), 0.0)
 
 
 def top_lid_weights(builder: RegionBuilder, rig: Mapping, side: str, center: np.ndarray,
