@@ -459,6 +459,17 @@ def test_an_iris_without_an_eyeball_turns_and_thrusts_as_one_and_rides_no_lid():
         assert np.abs(_move(deformer, lid, 1024)[iris]).max() == 0.0
 
 
+@pytest.mark.parametrize("fap", [34, 38])
+def test_a_brow_beside_a_shut_eye_holds_no_cheek_vertex_still(fap):
+    # The eyelids' guard (regions._guard) zeroes an upper-side weight below the lower lid's
+    # line between the eye's corners, in the face's x and y alone. Lee Perry-Smith's eyes are
+    # shut and sunk 0.24 ES0 behind his cheek, and the cheek vertex in front of the right
+    # eye's outer corner fell inside the corners' span: the right brow's raise and squeeze
+    # moved its neighbours by 0.46-0.47 of their largest motion and it not at all.
+    mesh, _, deformer = rigged("lps")
+    assert len(_pinned(mesh, deformer, fap)) == 0, _pinned(mesh, deformer, fap)
+
+
 @pytest.mark.parametrize("fap", [33, 34])
 def test_a_raised_middle_brow_leaves_no_vertex_still_beside_the_outer_brow(fap):
     # blend_group's valley around another point of the group: each share falls as the
