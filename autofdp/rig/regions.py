@@ -123,9 +123,10 @@ BROW_MARGIN_FADE = 0.15
 #: ``RegionBuilder._guard``).
 GUARD_MARGIN = 0.015
 
-#: The guard holds for vertices up to this far (in the barrier's unit) in front of the lines,
-#: and fades out over as much again.
-GUARD_DEPTH = 0.1
+#: The eyelids' guard holds for vertices up to this far (ES0) in front of the lid lines, and
+#: fades out over as much again. The lips' holds at any depth: on a mesh whose lips are joined
+#: (MediaPipe's face) the race alone hands a vertex of the upper lip's front to the lower lip.
+GUARD_DEPTH = {"ES0": 0.1}
 
 #: A lip, lid or brow FDP whose vertex is not on the face's own surface (the labeller snapped it
 #: to an eyelash strip, an eye-occlusion ring or a UV island that only touches the skin) is
@@ -546,10 +547,10 @@ class RegionBuilder:
         can be nearer, through the socket, to the upper lid's margin than to the lower lid's front,
         so the race would hand it to the upper side. In the face frame it is plainly below the
         lower line, so the upper side's factor fades to 0 over :data:`GUARD_MARGIN` below the
-        lower line (and the reverse above the upper line), in place. A lining is behind the
-        lines: the guard holds up to :data:`GUARD_DEPTH` in front of them and is gone at twice
-        that, so the skin in front of a sunken eye (a scan's cheek beside a shut eye's corner)
-        keeps the race's factor.
+        lower line (and the reverse above the upper line), in place. An eye socket's lining is
+        behind the lid lines: the eyelids' guard holds up to :data:`GUARD_DEPTH` in front of them
+        and is gone at twice that, so the skin in front of a sunken eye (a scan's cheek beside a
+        shut eye's corner) keeps the race's factor.
         """
         lower_line = lower_path if len(lower_path) >= 2 else path
         xy = self.face_coords[:, :2]
@@ -580,12 +581,12 @@ class RegionBuilder:
                     lower_y = pick(lower_y, contour)
         below = lower_y - y
         above = y - upper_y
-        # Only what lies behind the lines can be a socket's lining: skin well in front of them
-        # (a coarse scan's cheek beside a shut eye's corner) is left to the race.
-        zu, zl = self.face_coords[path, 2], self.face_coords[lower_line, 2]
-        line_z = np.maximum(np.interp(x, xu[ou], zu[ou]), np.interp(x, xl[ol], zl[ol]))
-        depth = GUARD_DEPTH * self.fapu[unit]
-        behind = smoothstep((2.0 * depth - (self.face_coords[inside, 2] - line_z)) / depth)
+        behind = 1.0
+        if unit in GUARD_DEPTH:
+            zu, zl = self.face_coords[path, 2], self.face_coords[lower_line, 2]
+            line_z = np.maximum(np.interp(x, xu[ou], zu[ou]), np.interp(x, xl[ol], zl[ol]))
+            depth = GUARD_DEPTH[unit] * self.fapu[unit]
+            behind = smoothstep((2.0 * depth - (self.face_coords[inside, 2] - line_z)) / depth)
         up_factor[inside] *= 1.0 - behind * (1.0 - smoothstep((margin - below) / margin))
         low_factor[inside] *= 1.0 - behind * (1.0 - smoothstep((margin - above) / margin))
 
