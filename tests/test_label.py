@@ -361,3 +361,23 @@ def test_corpus_paths_skip_cleanly_when_absent(monkeypatch):
     monkeypatch.setitem(conftest.CORPUS, "ict", conftest.REPO / "no-such-mesh.obj")
     with pytest.raises(pytest.skip.Exception):
         corpus_path("ict")
+
+
+def test_a_point_pushed_off_a_shared_vertex_stays_on_its_own_part():
+    # Two FDPs snapped to one skin vertex (a child's MakeHuman identity: 3.1 and 3.13 labelled
+    # 0.005 ES0 apart); the less confident one took the nearest free vertex of any part, an
+    # eyelash strip hovering 0.01 over the lid, and closing the lid then dragged the strip
+    # down below the eye. It must take the nearest free vertex of the skin.
+    from autofdp.label.to_rig import own_vertices
+
+    grid = np.stack(np.meshgrid(np.arange(5.0), np.arange(5.0)), -1).reshape(-1, 2)
+    skin = np.column_stack([grid, np.zeros(len(grid))])  # vertices 0-24, 1 apart
+    lash = np.array([[2.0, 2.0, 0.01], [3.0, 2.0, 0.01]])  # vertices 25-26, over 12 and 13
+    vertices = np.concatenate([skin, lash])
+    parts = np.r_[np.zeros(25, int), np.ones(2, int)]
+    points = np.array([[2.0, 2.0, 0.0], [2.0, 2.0, 0.0]])
+    vertex = own_vertices(np.array([12, 12]), points, np.array([0.7, 0.6]),
+                          np.array([False, False]), vertices, np.arange(27), parts)
+    assert vertex[0] == 12
+    assert parts[vertex[1]] == 0 and vertex[1] != 12
+    assert np.linalg.norm(vertices[vertex[1]] - points[1]) == pytest.approx(1.0)

@@ -639,3 +639,32 @@ def test_a_sliding_lip_drags_the_closed_lips_other_edge(fap):
     mesh, rig, deformer = rigged("canonical")
     pinned = _pinned(mesh, deformer, fap)
     assert len(pinned) == 0, pinned
+
+
+def test_a_lid_point_placed_on_an_eyelash_strip_moves_the_strip_once():
+    # A reviewer (or the labeller, before it kept to the skin) can put the top lid's point on
+    # MakeHuman's eyelash strip. The lid's region then covered the strip, and carrying the
+    # attached parts gave the strip's vertices a second row: closing the lid moved them twice,
+    # a flap of lashes hanging below the shut eye.
+    mesh, labels = labelled("makehuman")
+    parts = connected_parts(mesh.faces, len(mesh.vertices))
+    lid = labels["fdp"]["3.1"]["vertex"]
+    near = np.linalg.norm(mesh.vertices - mesh.vertices[lid], axis=1)
+    sizes = np.bincount(parts)
+    small = (parts != parts[lid]) & (sizes[parts] < 400) & np.isin(np.arange(len(parts)),
+                                                                 mesh.faces.ravel())
+    on_lash = int(np.flatnonzero(small)[np.argmin(near[small])])
+    assert near[on_lash] < 0.1 * labels["fapu"]["ES0"]
+    moved = copy.deepcopy(labels)
+    moved["fdp"]["3.1"]["vertex"] = on_lash
+    rig = add_animation_data(mesh, moved)
+    for key, entry in rig["rotations"].items():
+        if key != "notes" and "vertices" in entry:
+            assert len(np.unique(entry["vertices"])) == len(entry["vertices"]), key
+    for key, table in rig["facedeftables"].items():
+        assert len(np.unique(table["vertices"])) == len(table["vertices"]), key
+    strip = np.flatnonzero(parts == parts[on_lash])
+    closed = np.linalg.norm(_move(Deformer(mesh.vertices, rig), 19, 1024), axis=1)
+    skin_lid = np.flatnonzero((parts == parts[lid]) & (near < 0.25 * labels["fapu"]["ES0"]))
+    # The strip rides on the lid: no part of it travels much further than the lid does.
+    assert closed[strip].max() < 1.3 * closed[skin_lid].max()

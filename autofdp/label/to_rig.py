@@ -17,6 +17,9 @@ from autofdp.label.fdp_map import FdpEstimate
 from autofdp.label.scene import LabelScene
 from autofdp.render.raycast import SurfaceCaster
 
+#: Nearest vertices searched for a free one when two FDPs snapped to the same vertex.
+FREE_VERTEX_CANDIDATES = 32
+
 
 def assemble_rig(
     scene: LabelScene,
@@ -65,18 +68,11 @@ def assemble_rig(
             vertex[k] = skin_faces[f, np.argmax(b)]
             surface[k] = p
     # Two FDPs on one vertex would move it by both their FAPs (on a low-poly mask the inner
-    # upper and lower lip points can snap to the same corner): the less confident one takes
-    # the nearest free vertex instead. The head pivot 7.1 is inside the head; it owns nothing.
-    taken: set[int] = set()
-    for k in sorted(range(len(ids)), key=lambda k: -estimates[ids[k]].confidence):
-        if estimates[ids[k]].interior:
-            continue
-        if int(vertex[k]) in taken:
-            _, near = tree.query(surface[k], k=min(16, len(scene.used)))
-            free = [int(scene.used[j]) for j in np.atleast_1d(near) if scene.used[j] not in taken]
-            if free:
-                vertex[k] = free[0]
-        taken.add(int(vertex[k]))
+    # upper and lower lip points can snap to the same corner). The head pivot 7.1 is inside
+    # the head; it owns nothing.
+    vertex = own_vertices(vertex, surface, np.array([estimates[i].confidence for i in ids]),
+                          np.array([bool(estimates[i].interior) for i in ids]),
+                          scene.vertices, scene.used, labels)
     to_mesh = rotation.T
     fdp_out: dict[str, dict] = {}
     for k, fdp in enumerate(ids):
@@ -120,6 +116,51 @@ def assemble_rig(
             "seconds": {k: round(v, 3) for k, v in seconds.items()},
         },
     }
+
+
+def own_vertices(vertex: np.ndarray, points: np.ndarray, confidence: np.ndarray,
+                 interior: np.ndarray, vertices: np.ndarray, used: np.ndarray,
+                 parts: np.ndarray) -> np.ndarray:
+    """Each FDP's vertex, no two on one: the less confident takes the nearest free vertex.
+
+    The free vertex is looked for on the FDP's own part first: the nearest of any part can be
+    an eyelash strip hovering over the lid, which the lid's FAPs then drag instead of the lid.
+
+    Parameters
+    ----------
+    vertex : (k,) int
+        The vertex each FDP snapped to.
+    points : (k, 3) float
+        The FDPs' surface points, the frame of ``vertices``.
+    confidence : (k,) float
+        The more confident FDP keeps a shared vertex.
+    interior : (k,) bool
+        Points inside the head (the pivot 7.1): they own no vertex.
+    vertices : (n, 3) float
+    used : (u,) int
+        The vertices a face uses (the candidates).
+    parts : (n,) int
+        Connected part of each vertex.
+
+    Returns
+    -------
+    (k,) int64
+    """
+    vertex = np.asarray(vertex, np.int64).copy()
+    used = np.asarray(used, np.int64)
+    tree = cKDTree(np.asarray(vertices)[used])
+    taken: set[int] = set()
+    for k in np.argsort(-np.asarray(confidence, float), kind="stable"):
+        if interior[k]:
+            continue
+        if int(vertex[k]) in taken:
+            _, near = tree.query(points[k], k=min(FREE_VERTEX_CANDIDATES, len(used)))
+            free = [int(used[j]) for j in np.atleast_1d(near) if used[j] not in taken]
+            own_part = [v for v in free if parts[v] == parts[vertex[k]]]
+            if own_part or free:
+                vertex[k] = (own_part or free)[0]
+        taken.add(int(vertex[k]))
+    return vertex
 
 
 def fdp_sort_key(fdp: str) -> tuple[int, int]:

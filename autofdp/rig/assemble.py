@@ -168,6 +168,14 @@ def carry_attached_parts(tables: Mapping[int, facedeftable.FaceDefTable], rots: 
         return
     n = follow.shape[1]
     for table in tables.values():
+        # A part vertex the skin's region already reached (an FDP placed on the part) follows
+        # the skin like the rest of its part, in one row: two rows would move it twice.
+        own = ~np.isin(table.vertices, parts)
+        table.vertices, table.motion = table.vertices[own], table.motion[own]
+        if table.motion_negative is not None:
+            table.motion_negative = table.motion_negative[own]
+        if table.motion_above is not None:
+            table.motion_above = table.motion_above[own]
         motion = _followed(follow, table.vertices, table.motion, n)
         take = np.abs(motion).sum(axis=1) > 0
         if table.motion_negative is not None:
@@ -184,12 +192,15 @@ def carry_attached_parts(tables: Mapping[int, facedeftable.FaceDefTable], rots: 
         if key == "notes" or entry.get("kind") not in ("lid",):
             continue
         ids = np.asarray(entry["vertices"], np.int64)
+        kept = np.asarray(entry["weights"], float)
+        own = ~np.isin(ids, parts)
+        ids, kept = ids[own], kept[own]
         full = np.zeros(n)
-        full[ids] = np.asarray(entry["weights"], float)
+        full[ids] = kept
         weights = follow @ full
         take = weights > 0
         entry["vertices"] = np.concatenate([ids, parts[take]])
-        entry["weights"] = np.concatenate([np.asarray(entry["weights"], float), weights[take]])
+        entry["weights"] = np.concatenate([kept, weights[take]])
 
 
 #: The FAPs that move the whole lower jaw, when it turns about a hinge: thrust and shift.
