@@ -492,3 +492,24 @@ def test_animation_data_is_json_ready_and_rebuild_changes_one_fdp():
     # Entry order is kept, so the rest of the file is byte-identical too.
     for key in new:
         assert list(new[key]) == list(rig[key])
+
+
+def test_the_lips_guard_gives_way_behind_the_lips_where_the_race_is_clear():
+    # MakeHuman's identities (benchmarks/identities.py): a lower lip pressed to the upper one
+    # curls up behind it, past the upper lip's line. The guard (no lower-lip weight above the
+    # upper line) held those lower-lip vertices still beside moving ones, though the race gave
+    # them to the lower lip five times over: push_b_lip (16) alone held 23 vertices still on 8 of
+    # the 18 identities (4 on 3 with this).
+    from autofdp.rig.regions import GUARD_CLEAR_RACE, clear_race, guard_factors
+
+    ratio = GUARD_CLEAR_RACE["MW0"]
+    # three vertices 0.05 above the upper line (margin 0.01): behind the lips with a clear race
+    # to the lower lip; behind with a close race; in front with a clear race.
+    d_up, d_low = np.array([0.30, 0.25, 0.30]), np.array([0.06, 0.20, 0.06])
+    behind_lips = np.array([True, True, False])
+    clear_up, clear_low = clear_race(d_up, d_low, ratio)
+    up, low = guard_factors(np.full(3, -0.05), np.full(3, 0.05), 0.01, 1.0,
+                            clear_up & behind_lips, clear_low & behind_lips)
+    assert low.tolist() == [1.0, 0.0, 0.0]
+    assert up.tolist() == [1.0, 1.0, 1.0]  # nothing below the lower line
+    assert not clear_race(np.array([np.inf]), np.array([np.inf]), ratio)[0].any()

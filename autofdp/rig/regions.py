@@ -128,6 +128,11 @@ GUARD_MARGIN = 0.015
 #: (MediaPipe's face) the race alone hands a vertex of the upper lip's front to the lower lip.
 GUARD_DEPTH = {"ES0": 0.1}
 
+#: Behind the lip line, the lips' guard gives way where the race is clear: one side at least
+#: this many times nearer than the other. MakeHuman's lower lip, pressed to the upper, curls up
+#: behind it past the upper lip's line; the guard held those vertices of the lower lip still.
+GUARD_CLEAR_RACE = {"MW0": 2.0}
+
 #: A lip, lid or brow FDP whose vertex is not on the face's own surface (the labeller snapped it
 #: to an eyelash strip, an eye-occlusion ring or a UV island that only touches the skin) is
 #: stood for on the skin by the nearest skin vertex within this distance (ES0); MakeHuman's
@@ -257,6 +262,36 @@ def has_default_radius(fdp_id: str) -> bool:
     """Whether :func:`default_radius` knows the point (the points that drive a FAP)."""
     table = _radii_table()
     return fdp_id in table or fdp_id.split(".")[0] in table
+
+
+def clear_race(d_up: np.ndarray, d_low: np.ndarray, ratio: float
+               ) -> tuple[np.ndarray, np.ndarray]:
+    """``(k,) bool`` twice: the upper side is ``ratio`` times nearer than the lower, and the
+    reverse (the race's distances, inf beyond its reach)."""
+    with np.errstate(invalid="ignore"):
+        return d_up * ratio < d_low, d_low * ratio < d_up
+
+
+def guard_factors(below: np.ndarray, above: np.ndarray, margin: float, behind: np.ndarray | float,
+                  clear_up: np.ndarray, clear_low: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The guard's multipliers of the upper and the lower side's factors, ``(k,)`` each.
+
+    Parameters
+    ----------
+    below, above : (k,) float
+        How far each vertex is below the lower line and above the upper line (the face's y).
+    margin : float
+        The fade's length (:data:`GUARD_MARGIN`, mesh units).
+    behind : (k,) float or float
+        How much of the guard holds at each vertex (1 behind the lines, fading to 0 in front
+        of an eye's lids: :data:`GUARD_DEPTH`).
+    clear_up, clear_low : (k,) bool
+        Where the race clearly gives the vertex to the upper (lower) side: that side's factor
+        is left to it (:data:`GUARD_CLEAR_RACE`).
+    """
+    up = 1.0 - behind * (1.0 - smoothstep((margin - below) / margin))
+    low = 1.0 - behind * (1.0 - smoothstep((margin - above) / margin))
+    return np.where(clear_up, 1.0, up), np.where(clear_low, 1.0, low)
 
 
 class RegionBuilder:
@@ -493,7 +528,7 @@ class RegionBuilder:
                 up_factor = np.where(plain, up_factor, self._smoothed_side(up_factor, unit))
                 low_factor = np.where(plain, low_factor, self._smoothed_side(low_factor, unit))
         waypoints = next(b for b in BARRIERS if b[0] == name)[1:3]
-        self._guard(up_factor, low_factor, path, lower_path, unit, waypoints)
+        self._guard(up_factor, low_factor, path, lower_path, unit, waypoints, d_up, d_low)
         return Barrier(name, path, cuts, tuple(up_fdps), tuple(low_fdps), up_factor, low_factor,
                        d_up, d_low, np.asarray(lower_path, np.int64))
 
@@ -539,7 +574,8 @@ class RegionBuilder:
 
     def _guard(self, up_factor: np.ndarray, low_factor: np.ndarray, path: np.ndarray,
                lower_path: np.ndarray, unit: str,
-               waypoints: tuple[tuple[str, ...], tuple[str, ...]] = ((), ())) -> None:
+               waypoints: tuple[tuple[str, ...], tuple[str, ...]] = ((), ()),
+               d_up: np.ndarray | None = None, d_low: np.ndarray | None = None) -> None:
         """Between the corners, no upper weight below the lower line, no lower one above the upper.
 
         The race is geodesic: where the lid (lip) line is the mouth of a socket (ICT's eye and
@@ -550,7 +586,9 @@ class RegionBuilder:
         lower line (and the reverse above the upper line), in place. An eye socket's lining is
         behind the lid lines: the eyelids' guard holds up to :data:`GUARD_DEPTH` in front of them
         and is gone at twice that, so the skin in front of a sunken eye (a scan's cheek beside a
-        shut eye's corner) keeps the race's factor.
+        shut eye's corner) keeps the race's factor. Behind the lip line, where the race is clear
+        (:data:`GUARD_CLEAR_RACE`), the lips' guard gives way to it: a lower lip pressed to the
+        upper one curls up behind it past the upper line (:func:`guard_factors`).
         """
         lower_line = lower_path if len(lower_path) >= 2 else path
         xy = self.face_coords[:, :2]
@@ -587,8 +625,16 @@ class RegionBuilder:
             line_z = np.maximum(np.interp(x, xu[ou], zu[ou]), np.interp(x, xl[ol], zl[ol]))
             depth = GUARD_DEPTH[unit] * self.fapu[unit]
             behind = smoothstep((2.0 * depth - (self.face_coords[inside, 2] - line_z)) / depth)
-        up_factor[inside] *= 1.0 - behind * (1.0 - smoothstep((margin - below) / margin))
-        low_factor[inside] *= 1.0 - behind * (1.0 - smoothstep((margin - above) / margin))
+        clear_up = clear_low = np.zeros(len(inside), bool)
+        if unit in GUARD_CLEAR_RACE and d_up is not None and d_low is not None:
+            zu, zl = self.face_coords[path, 2], self.face_coords[lower_line, 2]
+            line_z = np.minimum(np.interp(x, xu[ou], zu[ou]), np.interp(x, xl[ol], zl[ol]))
+            back = self.face_coords[inside, 2] < line_z
+            clear_up, clear_low = clear_race(d_up[inside], d_low[inside], GUARD_CLEAR_RACE[unit])
+            clear_up, clear_low = clear_up & back, clear_low & back
+        guard_up, guard_low = guard_factors(below, above, margin, behind, clear_up, clear_low)
+        up_factor[inside] *= guard_up
+        low_factor[inside] *= guard_low
 
     # -- regions ----------------------------------------------------------------------------
 
