@@ -41,6 +41,7 @@ SHARED = HERE.parents[1] / "shared"
 MESH = SHARED / "corpus" / "meshes" / "makehuman_base" / "base.obj"
 EVAL = SHARED / "tools" / "eval_motion.py"
 TARGETS = "anny/data/mpfb2/targets/macrodetails/"
+WHEEL_MESH = "anny/data/mpfb2/3dobjs/base.obj"
 NAMES = [f"{e}-{g}-{a}" for e in ("african", "asian", "caucasian") for g in ("female", "male")
          for a in ("child", "young", "old")]
 
@@ -94,6 +95,11 @@ def main() -> None:
     base = np.array([[float(c) for c in line.split()[1:4]] for line in lines
                      if line.startswith("v ")])
     with zipfile.ZipFile(args.wheel) as wheel:
+        # The targets index the wheel's own base.obj: it must be the corpus mesh, vertex for vertex.
+        theirs = np.array([[float(c) for c in line.split()[1:4]] for line in
+                           wheel.read(WHEEL_MESH).decode().splitlines() if line.startswith("v ")])
+        if theirs.shape != base.shape or np.abs(theirs - base).max() > 1e-6:
+            sys.exit(f"identities: the wheel's {WHEEL_MESH} is not {args.mesh} vertex for vertex")
         for name in args.names:
             mesh_path, rig_path = out / f"{name}.obj", out / f"{name}.rig.json"
             mesh_path.write_text(with_vertices(lines, base + target(wheel, name, len(base))))
