@@ -16,8 +16,9 @@ into the repository.
 Each is labelled as ``autofdp label`` does (in this process, this checkout), and the rig checked
 with ``../shared/tools/eval_motion.py``: ``lids`` (what the closed eyes still show), ``dimples``
 (pinned vertices, each FAP alone at 512) and ``attached``; printed per identity with the
-points the labeller left out. The default names are the 18 children, young and old adults;
-the babies (``african-female-baby`` ...) can be named with ``--names``.
+points the labeller left out (or why it labelled nothing). The default names are the 18
+children, young and old adults; the babies (``african-female-baby`` ...) can be named with
+``--names``.
 """
 
 from __future__ import annotations
@@ -84,6 +85,7 @@ def main() -> None:
     for path in (Path(args.mesh), EVAL):
         if not path.is_file():
             sys.exit(f"identities: {path} is not there (needs ../shared)")
+    from autofdp.errors import AutofdpError
     from autofdp.io.mesh import load_mesh
     from autofdp.io.rigfile import write_rig
     from autofdp.label.labeller import label_mesh
@@ -105,7 +107,11 @@ def main() -> None:
             mesh_path.write_text(with_vertices(lines, base + target(wheel, name, len(base))))
             t0 = time.perf_counter()
             mesh = load_mesh(mesh_path)
-            rig = add_animation_data(mesh, label_mesh(mesh))
+            try:
+                rig = add_animation_data(mesh, label_mesh(mesh))
+            except AutofdpError as error:
+                print(f"{name}: not labelled: {str(error).splitlines()[0]}")
+                continue
             write_rig(rig, rig_path)
             seconds = time.perf_counter() - t0
             missing = sorted(rig["missing"], key=lambda f: [int(p) for p in f.split(".")])
