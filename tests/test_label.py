@@ -381,3 +381,30 @@ def test_a_point_pushed_off_a_shared_vertex_stays_on_its_own_part():
     assert vertex[0] == 12
     assert parts[vertex[1]] == 0 and vertex[1] != 12
     assert np.linalg.norm(vertices[vertex[1]] - points[1]) == pytest.approx(1.0)
+
+
+def test_a_face_box_the_landmark_model_rejects_gives_way_to_the_next(monkeypatch):
+    # A MakeHuman baby's full-body view shows the detector two "faces", and the one chosen (the
+    # biggest nearest the centre) had no face in it for the landmark model: labelling stopped
+    # with "no face found". Here the decoy is the real box moved onto the chest.
+    import autofdp.label.labeller as labeller
+    from autofdp.io.mesh import load_mesh
+    from autofdp.label.orient import FaceBox
+
+    real = labeller.find_face_box
+
+    def decoy_first(detector, image, small_faces):
+        face = real(detector, image, small_faces)
+        height = face.box[3] - face.box[1]
+        chest = face.box + np.array([0.0, 2.5, 0.0, 2.5]) * height
+        return FaceBox(chest, face.score, 2, face.box[None])
+
+    monkeypatch.setattr(labeller, "find_face_box", decoy_first)
+    mesh = load_mesh(corpus_path("makehuman"))
+    rig = label_mesh(mesh)
+    assert any("labelled another" in note for note in rig["labelling"]["notes"])
+    _, labels = labelled("makehuman")
+    es0 = labels["fapu"]["ES0"]
+    for fdp in ("3.5", "3.6", "9.3", "8.3", "8.4"):
+        moved = np.subtract(rig["fdp"][fdp]["position"], labels["fdp"][fdp]["position"])
+        assert np.linalg.norm(moved) < 0.05 * es0, fdp

@@ -312,25 +312,44 @@ def _label(
             "check its orientation (--up/--front, or --auto-orient), or for a stylized or "
             "animal head give its eyes, nose tip and mouth corners with --hint hints.json"
         )
-    aimed = face_camera_from_box(scene, whole, face.box)
-    if aimed is None:
-        raise MeshError(f"{mesh.path}: the face found in the view is not on the mesh's surface")
-    camera, face_points = aimed
-    # The geometric searches (ears, jaw corners, skull, tongue) keep to the chosen head.
-    left_out = scene.keep_to_head(face_points)
+    # The detector's boxes in the order they are tried: the chosen face, then the others,
+    # biggest first. A box the landmark model finds no face in (a baby's knee in a full-body
+    # view) gives way to the next.
+    others = sorted(face.others, key=lambda b: -float(np.prod(b[2:] - b[:2])))
+    failure: MeshError | None = None
+    boxes = [face.box, *others]
+    for tried in range(len(boxes)):
+        aimed = face_camera_from_box(scene, whole, boxes[tried])
+        if aimed is None:
+            failure = failure or MeshError(
+                f"{mesh.path}: the face found in the view is not on the mesh's surface")
+            continue
+        camera, face_points = aimed
+        # The geometric searches (ears, jaw corners, skull, tongue) keep to the chosen head.
+        narrowing = scene.narrowing()
+        left_out = scene.keep_to_head(face_points)
+        try:
+            # Turn the camera until it looks at the face head-on: whatever the mesh's
+            # rotation, the final view is then the same, and so are the landmarks.
+            camera, points = frontalise(scene, detector, camera, size)
+        except MeshError as error:
+            failure = failure or error
+            scene.widen(narrowing)
+            continue
+        break
+    else:
+        raise failure if failure is not None else MeshError(f"{mesh.path}: no face found")
     if face.count > 1:
-        note = (f"{face.count} faces seen in the whole-mesh view: labelled the biggest, nearest "
-                "the centre of the view"
+        which = ("the biggest, nearest the centre of the view" if tried == 0 else
+                 f"another (the landmark model found no face in the {tried} tried before it,"
+                 " the biggest first)")
+        note = (f"{face.count} faces seen in the whole-mesh view: labelled {which}"
                 + (f"; {left_out} mesh parts of the other heads left out" if left_out else
                    " (the heads are one connected part: the others were not left out)"))
         logger.warning("%s: %s", mesh.path, note)
         scene.notes.append(note)
     stage("find_face", f"face found (score {score:.2f})" + (
         f", {face.count} faces in view" if face.count > 1 else ""))
-
-    # Turn the camera until it looks at the face head-on: whatever the mesh's rotation, the
-    # final view is then the same, and so are the landmarks.
-    camera, points = frontalise(scene, detector, camera, size)
     stage("frontalise", "camera turned to face the mesh head-on")
     return _label_from_camera(scene, detector, camera, points, options, stage)
 

@@ -146,6 +146,15 @@ class LabelScene:
         self._drawn[hidden] = self.vertices[self.used[0]]
         return left_out
 
+    def narrowing(self) -> tuple:
+        """What :meth:`keep_to_head` changes, to give back to :meth:`widen` (a face given up)."""
+        return self.faces, self.used, self.caster, self._drawn
+
+    def widen(self, narrowing: tuple) -> None:
+        """Undo :meth:`keep_to_head` back to ``narrowing`` (:meth:`narrowing`'s)."""
+        self.faces, self.used, self.caster, self._drawn = narrowing
+        self.__dict__.pop("_used_tree", None)
+
     def render(self, camera: Camera) -> np.ndarray:
         """The oriented mesh seen by ``camera``: ``(h, w, 3) uint8``."""
         return self.renderer.draw(self._drawn, camera)
