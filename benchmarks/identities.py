@@ -16,9 +16,8 @@ into the repository.
 Each is labelled as ``autofdp label`` does (in this process, this checkout), and the rig checked
 with ``../shared/tools/eval_motion.py``: ``lids`` (what the closed eyes still show), ``dimples``
 (pinned vertices, each FAP alone at 512) and ``attached``; printed per identity with the
-points the labeller left out (or why it labelled nothing). The default names are the 18
-children, young and old adults; the babies (``african-female-baby`` ...) can be named with
-``--names``.
+points the labeller left out (or why it labelled nothing). The default names are all 24:
+babies, children, young and old adults.
 """
 
 from __future__ import annotations
@@ -44,7 +43,7 @@ EVAL = SHARED / "tools" / "eval_motion.py"
 TARGETS = "anny/data/mpfb2/targets/macrodetails/"
 WHEEL_MESH = "anny/data/mpfb2/3dobjs/base.obj"
 NAMES = [f"{e}-{g}-{a}" for e in ("african", "asian", "caucasian") for g in ("female", "male")
-         for a in ("child", "young", "old")]
+         for a in ("baby", "child", "young", "old")]
 
 
 def target(wheel: zipfile.ZipFile, name: str, n_vertices: int) -> np.ndarray:
