@@ -619,17 +619,17 @@ class RegionBuilder:
                     lower_y = pick(lower_y, contour)
         below = lower_y - y
         above = y - upper_y
+        # The lines' depth at each vertex's x, for the guard's depth rules below.
+        z = self.face_coords[inside, 2]
+        z_upper = np.interp(x, xu[ou], self.face_coords[path, 2][ou])
+        z_lower = np.interp(x, xl[ol], self.face_coords[lower_line, 2][ol])
         behind = 1.0
         if unit in GUARD_DEPTH:
-            zu, zl = self.face_coords[path, 2], self.face_coords[lower_line, 2]
-            line_z = np.maximum(np.interp(x, xu[ou], zu[ou]), np.interp(x, xl[ol], zl[ol]))
             depth = GUARD_DEPTH[unit] * self.fapu[unit]
-            behind = smoothstep((2.0 * depth - (self.face_coords[inside, 2] - line_z)) / depth)
+            behind = smoothstep((2.0 * depth - (z - np.maximum(z_upper, z_lower))) / depth)
         clear_up = clear_low = np.zeros(len(inside), bool)
         if unit in GUARD_CLEAR_RACE and d_up is not None and d_low is not None:
-            zu, zl = self.face_coords[path, 2], self.face_coords[lower_line, 2]
-            line_z = np.minimum(np.interp(x, xu[ou], zu[ou]), np.interp(x, xl[ol], zl[ol]))
-            back = self.face_coords[inside, 2] < line_z
+            back = z < np.minimum(z_upper, z_lower)
             clear_up, clear_low = clear_race(d_up[inside], d_low[inside], GUARD_CLEAR_RACE[unit])
             clear_up, clear_low = clear_up & back, clear_low & back
         guard_up, guard_low = guard_factors(below, above, margin, behind, clear_up, clear_low)
