@@ -402,3 +402,41 @@ def test_window_opens_framed_on_the_face_of_a_body(xvfb, tmp_path):
         assert np.ptp(xy[:, 1]) > 0.4 * 700, (key, np.ptp(xy, axis=0))
         assert xy.min() > 0 and xy[:, 0].max() < 800 and xy[:, 1].max() < 700
         assert abs(np.median(xy[:, 0]) - 400) < 80 and abs(np.median(xy[:, 1]) - 350) < 120
+
+
+def test_a_title_set_before_the_window_is_shown_waits_for_it(monkeypatch):
+    # open3d maps its window a few frames after creating it. A title set before that found
+    # no window, was dropped, and the window kept its made-up initial title until the next
+    # edit changed the title (and, on a busy machine, the scripted session read no title).
+    from autofdp.review.x11 import WindowTitle
+
+    monkeypatch.delenv("DISPLAY", raising=False)
+    title = WindowTitle("autofdp-review-initial", say=lambda _t: None)
+    stored = []
+
+    class FakeXlib:
+        def XDefaultRootWindow(self, display):
+            return 1
+
+        def XStoreName(self, display, window, raw):
+            stored.append((window, raw.decode()))
+
+        def XInternAtom(self, display, name, only):
+            return 0
+
+        def XChangeProperty(self, *args):
+            return 0
+
+        def XFlush(self, display):
+            return 0
+
+    shown = []
+    title._x11, title._display = FakeXlib(), 1
+    title._find = lambda window, name, depth=0: 42 if shown else None
+    title.set("head.obj: 79 FDPs")
+    assert stored == []
+    shown.append(True)
+    title.retry()
+    assert stored == [(42, "head.obj: 79 FDPs")]
+    title.retry()  # nothing waits any more
+    assert stored == [(42, "head.obj: 79 FDPs")]

@@ -355,6 +355,7 @@ class ReviewWindow:
         """Process events and draw one frame; False once the window is closing."""
         alive = self.vis.poll_events()
         self.vis.update_renderer()
+        self.title.retry()
         return bool(alive)
 
     def screenshot(self, path: str | Path) -> Path:

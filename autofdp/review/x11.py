@@ -34,6 +34,8 @@ class WindowTitle:
         self.say = say
         self.window: int | None = None
         self.current = initial
+        #: A title :meth:`set` could not give the window yet.
+        self.pending: str | None = None
         self._x11 = None
         self._display = None
         name = ctypes.util.find_library("X11")
@@ -98,22 +100,35 @@ class WindowTitle:
         return None
 
     def set(self, title: str) -> None:
-        """Retitle the window (or print the title when there is no X11 window to retitle)."""
+        """Retitle the window (or print the title when there is no X11 to retitle it with).
+
+        A window the X server does not show yet (open3d maps it a few frames after it is
+        made) keeps the title waiting for :meth:`retry`.
+        """
         if title == self.current:
             return
-        self.current = title
-        if self._x11 is not None and self.window is None:
-            root = self._x11.XDefaultRootWindow(self._display)
-            self.window = self._find(root, self.initial)
-        if self._x11 is None or self.window is None:
+        if self._x11 is None:
+            self.current = title
             self.say(title)
             return
+        if self.window is None:
+            root = self._x11.XDefaultRootWindow(self._display)
+            self.window = self._find(root, self.initial)
+        if self.window is None:
+            self.pending = title
+            return
+        self.current, self.pending = title, None
         raw = title.encode("utf-8")
         self._x11.XStoreName(self._display, self.window, raw)
         utf8 = self._x11.XInternAtom(self._display, b"UTF8_STRING", 0)
         net_name = self._x11.XInternAtom(self._display, b"_NET_WM_NAME", 0)
         self._x11.XChangeProperty(self._display, self.window, net_name, utf8, 8, 0, raw, len(raw))
         self._x11.XFlush(self._display)
+
+    def retry(self) -> None:
+        """Set a title that waited for the window to be shown (each frame, until it is)."""
+        if self.pending is not None:
+            self.set(self.pending)
 
     def get(self) -> str | None:
         """The window's WM_NAME as the X server has it (None without X11)."""
