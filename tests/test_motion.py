@@ -193,6 +193,35 @@ def test_a_raised_brow_leaves_the_lid_margin(name):
         assert motion[regions[brow]["vertices"][nearest]] > 0.1 * raise_, (name, fap)
 
 
+@pytest.mark.parametrize("name", ["ict", "makehuman"])
+def test_a_lifted_cheek_leaves_the_lids_margins(name):
+    from autofdp.rig.regions import CHEEK_LID_SHARE
+
+    # The cheekbone point's region (1 ES0) reached round the eye's corners onto the top lid:
+    # lifting a cheek raised the top lid's margin by 0.25 of the cheek's own lift (MakeHuman;
+    # ICT 0.15) and the bottom lid's by 0.72 (ICT 0.70). The top lid is the levator's: it moves
+    # by less than 2 % of the lift (the brows' bound above). The bottom lid's margin is FAP
+    # 21/22's: it keeps at most CHEEK_LID_SHARE of the lift (less where the eyelids' race and
+    # the cheek group's blend take some of it: 0.08-0.09 here), and at least half of it, so
+    # the lid still goes a little with the cheek; the skin under the lid rises with the cheek.
+    mesh, rig, deformer = rigged(name)
+    fdp = rig["fdp"]
+    frame = FaceFrame.from_dict(rig["frame"])
+    for fap, cheek, top, bottom in ((41, "5.3", "3.1", "3.3"), (42, "5.4", "3.2", "3.4")):
+        motion = np.linalg.norm(_move(deformer, fap, 300), axis=1)
+        lift = motion[fdp[cheek]["vertex"]]
+        assert lift > 0
+        assert motion[fdp[top]["vertex"]] < 0.02 * lift, (name, fap, motion[fdp[top]["vertex"]]
+                                                          / lift)
+        share = motion[fdp[bottom]["vertex"]] / lift
+        assert 0.5 * CHEEK_LID_SHARE < share <= CHEEK_LID_SHARE + 1e-9, (name, fap, share)
+        # Halfway from the bottom lid's point down to the cheek's, the skin goes with the cheek.
+        face = frame.to_face(mesh.vertices.astype(float))
+        a, b = face[fdp[bottom]["vertex"]], face[fdp[cheek]["vertex"]]
+        between = np.argmin(np.linalg.norm(face - 0.5 * (a + b), axis=1))
+        assert motion[between] > 0.3 * lift, (name, fap, motion[between] / lift)
+
+
 def test_ict_eyeball_shells_lashes_and_lower_teeth_are_carried():
     mesh, rig, deformer = rigged("ict")
     labels = connected_parts(mesh.faces, len(mesh.vertices))

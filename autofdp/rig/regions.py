@@ -85,7 +85,8 @@ SIDE_TRACE = 0.05
 #: slit it is the slit's other edge and seeds the lower side of the race); the FDPs restricted to
 #: the upper side and to the lower side; the FAPU that sets the band. The chin points go with the
 #: lower lip so the open_jaw region never lifts the upper lip; the brows go with the upper lids
-#: so raising a brow never drags the lower lid.
+#: so raising a brow never drags the lower lid, the cheekbone points with the lower lids so
+#: lifting a cheek never drags the upper lid.
 BARRIERS: tuple[tuple[str, tuple[str, ...], tuple[str, ...], tuple[str, ...], tuple[str, ...],
                       str], ...] = (
     ("lips", ("8.4", "2.5", "2.7", "2.2", "2.6", "2.4", "8.3"),
@@ -93,9 +94,9 @@ BARRIERS: tuple[tuple[str, tuple[str, ...], tuple[str, ...], tuple[str, ...], tu
      ("2.2", "2.6", "2.7", "8.1", "8.5", "8.6"),
      ("2.3", "2.8", "2.9", "8.2", "8.7", "8.8", "2.1", "2.10", "2.11", "2.12"), "MW0"),
     ("right eyelids", ("3.12", "3.2", "3.8"), ("3.12", "3.4", "3.8"),
-     ("3.2", "3.14", "4.2", "4.4", "4.6"), ("3.4", "3.10"), "ES0"),
+     ("3.2", "3.14", "4.2", "4.4", "4.6"), ("3.4", "3.10", "5.4"), "ES0"),
     ("left eyelids", ("3.11", "3.1", "3.7"), ("3.11", "3.3", "3.7"),
-     ("3.1", "3.13", "4.1", "4.3", "4.5"), ("3.3", "3.9"), "ES0"),
+     ("3.1", "3.13", "4.1", "4.3", "4.5"), ("3.3", "3.9", "5.3"), "ES0"),
 )
 
 def cut_waypoints() -> tuple[str, ...]:
@@ -117,6 +118,14 @@ CORNER_EXTENSION = {"MW0": 0.06, "ES0": 0.05}
 #: A brow's region fades to 0 at the eyelid cut over this distance (ES0): about the lid's
 #: height from its margin to its fold, 8-10 mm over an ES0 of 63 mm.
 BROW_MARGIN_FADE = 0.15
+
+#: A cheekbone point's region fades to :data:`CHEEK_LID_SHARE` at the bottom lid's margin over
+#: this distance (ES0): about the bottom lid's height from its margin to where it meets the cheek.
+CHEEK_MARGIN_FADE = 0.15
+
+#: The share of a cheek's lift the bottom lid's margin keeps: ICT's artists raise the margin by
+#: 0.11-0.13 of the cheekbone point's rise in the sneer and the smile (docs/notes/motion.md).
+CHEEK_LID_SHARE = 0.12
 
 #: Between the corners, an upper FDP's weight fades to 0 over this distance (in the barrier's
 #: unit) below the lower lip (lid) line, and a lower FDP's above the upper line (see
@@ -335,7 +344,7 @@ class RegionBuilder:
         self.fapu = {k: float(v) for k, v in rig["fapu"].items()}
         self.face_coords = self.frame.to_face(self.vertices)
         self.barriers: list[Barrier] = []
-        self._margin_fades: dict[tuple[str, bytes], np.ndarray] = {}
+        self._margin_fades: dict[tuple[str, bool, bytes], np.ndarray] = {}
         # neighbour_average's step, with the cut graph it was made from
         self._mean_step: tuple[sp.csr_matrix, sp.csr_matrix] | None = None
         #: Barriers that could not be made, by name: why (``animation_data`` copies them into
@@ -670,8 +679,11 @@ class RegionBuilder:
                     factor *= barrier.upper_factor[at]
                 else:
                     factor *= barrier.lower_factor[at]
-                if fdp_id.startswith("4.") and barrier.name.endswith("eyelids"):
+                if barrier.name.endswith("eyelids") and fdp_id.startswith("4."):
                     factor *= self._margin_fade(barrier)[at]
+                elif barrier.name.endswith("eyelids") and fdp_id.startswith("5."):
+                    fade = self._margin_fade(barrier, lower=True)[at]
+                    factor *= CHEEK_LID_SHARE + (1.0 - CHEEK_LID_SHARE) * fade
         side = fdp_points().get(fdp_id, {}).get("side", "C")
         if side in ("L", "R"):
             x = self.face_coords[vertex_ids, 0] * (1.0 if side == "L" else -1.0)
@@ -679,16 +691,21 @@ class RegionBuilder:
             factor *= smoothstep((x + band) / band)
         return factor
 
-    def _margin_fade(self, barrier: Barrier) -> np.ndarray:
-        """``(n,)`` 0 on an eyelid's cut line, rising smoothly to 1 at :data:`BROW_MARGIN_FADE`.
+    def _margin_fade(self, barrier: Barrier, lower: bool = False) -> np.ndarray:
+        """``(n,)`` 0 on a lid's margin, rising smoothly to 1 away from it.
 
-        A brow drags the skin of the lid's fold with it, not the lid's margin: the margin is
-        the levator's (FAPs 19-22), and a brow raised through it would open the eye.
+        The top lid's margin (the eyelid cut line) for a brow, over :data:`BROW_MARGIN_FADE`:
+        a brow drags the skin of the lid's fold with it, not the lid's margin, which is the
+        levator's (FAPs 19-22); a brow raised through it would open the eye. With ``lower``,
+        the bottom lid's (the lower contour; the cut line where the eye is shut and there is
+        none) for a cheekbone point, over :data:`CHEEK_MARGIN_FADE`: a lifted cheek pushes
+        the skin below the lid and hardly the margin, which FAPs 21/22 raise.
         """
-        path = np.asarray(barrier.path, np.int64)
-        key = (barrier.name, path.tobytes())  # a cut traced again is a new cut
+        edge = barrier.lower_path if lower and len(barrier.lower_path) >= 2 else barrier.path
+        path = np.asarray(edge, np.int64)
+        key = (barrier.name, lower, path.tobytes())  # a cut traced again is a new cut
         if key not in self._margin_fades:
-            fade = BROW_MARGIN_FADE * self.fapu["ES0"]
+            fade = (CHEEK_MARGIN_FADE if lower else BROW_MARGIN_FADE) * self.fapu["ES0"]
             d = self.solver.distance(path, max_distance=fade)
             self._margin_fades[key] = smoothstep(np.nan_to_num(d, posinf=fade) / fade)
         return self._margin_fades[key]
