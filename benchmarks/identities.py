@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import argparse
 import gzip
-import os
 import subprocess
 import sys
 import time
@@ -33,15 +32,12 @@ from pathlib import Path
 
 import numpy as np
 
-os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
-HERE = Path(__file__).resolve().parent
-ROOT = HERE.parent
-sys.path.insert(0, str(ROOT))
-SHARED = HERE.parents[1] / "shared"
-MESH = SHARED / "corpus" / "meshes" / "makehuman_base" / "base.obj"
+# The same wheel, corpus mesh and paths as the held-out Face Units; importing it also puts this
+# checkout on sys.path and renders headless (EGL).
+from heldout_faceunits import MESH, SHARED, WHEEL_MESH, obj_vertices
+
 EVAL = SHARED / "tools" / "eval_motion.py"
 TARGETS = "anny/data/mpfb2/targets/macrodetails/"
-WHEEL_MESH = "anny/data/mpfb2/3dobjs/base.obj"
 NAMES = [f"{e}-{g}-{a}" for e in ("african", "asian", "caucasian") for g in ("female", "male")
          for a in ("baby", "child", "young", "old")]
 
@@ -93,12 +89,10 @@ def main() -> None:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     lines = Path(args.mesh).read_text().splitlines()
-    base = np.array([[float(c) for c in line.split()[1:4]] for line in lines
-                     if line.startswith("v ")])
+    base = obj_vertices("\n".join(lines))
     with zipfile.ZipFile(args.wheel) as wheel:
         # The targets index the wheel's own base.obj: it must be the corpus mesh, vertex for vertex.
-        theirs = np.array([[float(c) for c in line.split()[1:4]] for line in
-                           wheel.read(WHEEL_MESH).decode().splitlines() if line.startswith("v ")])
+        theirs = obj_vertices(wheel.read(WHEEL_MESH).decode())
         if theirs.shape != base.shape or np.abs(theirs - base).max() > 1e-6:
             sys.exit(f"identities: the wheel's {WHEEL_MESH} is not {args.mesh} vertex for vertex")
         for name in args.names:

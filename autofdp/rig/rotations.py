@@ -630,7 +630,7 @@ def lid_weights(builder: RegionBuilder, rig: Mapping, side: str, which: str, rea
     # (on an open eye the two are the opening's height apart).
     edge = barrier.path if which == "upper" or len(barrier.lower_path) < 2 \
         else barrier.lower_path
-    w = _margin_fade(builder, edge, point, reach) * _between_corners(builder, corners) * factor
+    w = _margin_falloff(builder, edge, point, reach) * _between_corners(builder, corners) * factor
     if regions is not None and point in regions:
         # Within the lid point's own region: its barriers and guards say which skin is this
         # lid's where the traced contour and the opening disagree.
@@ -667,7 +667,7 @@ def lid_lining_weights(builder: RegionBuilder, rig: Mapping, side: str,
         return None
     _, up_fdp, _, _, corners, name, _ = LIDS[side]
     barrier = next(b for b in builder.barriers if b.name == name)
-    fade = _margin_fade(builder, barrier.path, up_fdp, LID_LINING_REACH)
+    fade = _margin_falloff(builder, barrier.path, up_fdp, LID_LINING_REACH)
     inward = np.asarray(center, float) - builder.vertices
     inward /= np.maximum(np.linalg.norm(inward, axis=1, keepdims=True), 1e-30)
     facing = np.clip(np.einsum("ij,ij->i", builder.normals, inward), 0.0, 1.0)
@@ -685,7 +685,7 @@ def _between_corners(builder: RegionBuilder, corners: tuple[str, str]) -> np.nda
         smoothstep((1.0 + LID_CORNER_FADE - t) / LID_CORNER_FADE)
 
 
-def _margin_fade(builder: RegionBuilder, edge: np.ndarray, point: str, reach: float
+def _margin_falloff(builder: RegionBuilder, edge: np.ndarray, point: str, reach: float
                  ) -> np.ndarray:
     """``(n,)`` a cosine fade from 1 on a lid's margin ``edge`` (vertex ids) to 0 at ``reach``
     ES0 from it, geodesic on the cut surface; 0 beyond and off the surface.
